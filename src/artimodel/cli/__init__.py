@@ -1,0 +1,1 @@
+"""Command-line interface (``artimodel``); see :mod:`artimodel.cli.main`."""

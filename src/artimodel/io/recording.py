@@ -1,0 +1,511 @@
+"""Recording directories on disk (DESIGN.md "On-disk formats"): what `artimodel simulate` writes and
+what a real robot's logger can write.
+
+    recording/
+      meta.json               schema_version, object, camera (intrinsics + T_cam2world), rates, robot
+      depth/000000.png        16-bit PNG, depth units (depth_scale per metre), 0 = no return
+      depth/timestamps.csv    frame, t [s]
+      robot/joint_positions.csv   frame, q_0..q_{n-1} [rad] (optional: arm joint positions per frame)
+      demos/demo_000.csv      t, x, y, z, fx, fy, fz  (end-effector position [m], force on the object [N])
+      ground_truth.json       simulator only: joints and per-frame joint states
+      ground_truth/demo_000.csv   t, state (or state_0..), req_fx, req_fy, req_fz
+
+A recording is written with :class:`RecordingWriter` into a temporary folder renamed into place on
+success, and read with :func:`load_recording`, which checks every part and names the file and the
+field at fault.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import InputError, RecordingError
+from ..types import SCHEMA_VERSION, Intrinsics, Joint
+from ..validation import check_transform
+from .atomic import atomic_directory, atomic_write_json, atomic_write_text
+from .depth_png import depth_from_units, depth_to_units, read_depth_png, write_depth_png
+
+__all__ = [
+    "Demonstration",
+    "DemoTruth",
+    "GroundTruth",
+    "RecordingMeta",
+    "Recording",
+    "RecordingWriter",
+    "load_recording",
+    "read_csv_table",
+    "write_csv_table",
+    "load_meta",
+]
+
+DEMO_COLUMNS = ("t", "x", "y", "z", "fx", "fy", "fz")
+
+
+@dataclass(eq=False)
+class Demonstration:
+    """One kinesthetic demonstration.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n_samples,)
+        Time [s], strictly increasing.
+    position : ndarray, shape (n_samples, 3)
+        End-effector (handle) position, world frame [m].
+    force : ndarray, shape (n_samples, 3)
+        Task-space force applied on the object, world frame [N].
+    """
+
+    t: NDArray[np.float64]
+    position: NDArray[np.float64]
+    force: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        self.t = np.asarray(self.t, dtype=np.float64).reshape(-1)
+        self.position = np.asarray(self.position, dtype=np.float64).reshape(-1, 3)
+        self.force = np.asarray(self.force, dtype=np.float64).reshape(-1, 3)
+        n = len(self.t)
+        if self.position.shape != (n, 3) or self.force.shape != (n, 3):
+            raise InputError(
+                f"Expected demonstration arrays with n_samples={n} rows, got position "
+                f"{self.position.shape} and force {self.force.shape}"
+            )
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.t)
+
+    def as_table(self) -> NDArray[np.float64]:
+        """Return shape (n_samples, 7): t, x, y, z, fx, fy, fz."""
+        return np.column_stack([self.t, self.position, self.force])
+
+
+@dataclass(eq=False)
+class DemoTruth:
+    """Simulator ground truth of one demonstration.
+
+    Attributes
+    ----------
+    t : ndarray, shape (n_samples,)
+    state : ndarray, shape (n_samples, n_joints)
+        Joint state(s) [rad or m].
+    required_force : ndarray, shape (n_samples, 3)
+        Force on the handle that the object's dynamics demand [N], world frame.
+    """
+
+    t: NDArray[np.float64]
+    state: NDArray[np.float64]
+    required_force: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        self.t = np.asarray(self.t, dtype=np.float64).reshape(-1)
+        self.state = np.asarray(self.state, dtype=np.float64).reshape(len(self.t), -1)
+        self.required_force = np.asarray(self.required_force, dtype=np.float64).reshape(-1, 3)
+
+
+@dataclass(eq=False)
+class GroundTruth:
+    """Simulator ground truth of a recording.
+
+    Attributes
+    ----------
+    joints : list of Joint, length n_joints
+    frame_states : ndarray, shape (n_frames, n_joints)
+    demos : list of DemoTruth
+    extra : dict
+        Anything else the simulator knows (link names, handle offset, ...), JSON-serialisable.
+    """
+
+    joints: list[Joint]
+    frame_states: NDArray[np.float64]
+    demos: list[DemoTruth] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.frame_states = np.asarray(self.frame_states, dtype=np.float64).reshape(
+            -1, max(len(self.joints), 1)
+        )
+
+
+@dataclass(eq=False)
+class RecordingMeta:
+    """Contents of meta.json.
+
+    Attributes
+    ----------
+    object : str
+    intrinsics : Intrinsics
+    T_cam2world : ndarray, shape (4, 4)
+    frame_rate, force_rate : float
+        [Hz]
+    robot : dict
+        {"urdf": str, "T_base2world": 4x4 list, "joint_names": [...]} when the arm is in view.
+    extra : dict
+        Other keys of meta.json (seed, noise, simulator parameters), kept as they are.
+    """
+
+    object: str
+    intrinsics: Intrinsics
+    T_cam2world: NDArray[np.float64]
+    frame_rate: float = 30.0
+    force_rate: float = 1000.0
+    robot: dict[str, Any] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        cam = self.intrinsics.to_dict()
+        cam["T_cam2world"] = np.asarray(self.T_cam2world, dtype=float).tolist()
+        d: dict[str, Any] = {
+            "schema_version": SCHEMA_VERSION,
+            "object": self.object,
+            "camera": cam,
+            "frame_rate": float(self.frame_rate),
+            "force_rate": float(self.force_rate),
+        }
+        if self.robot:
+            d["robot"] = self.robot
+        d.update({k: v for k, v in self.extra.items() if k not in d})
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "meta.json") -> RecordingMeta:
+        if not isinstance(d, dict):
+            raise RecordingError(f"Expected a JSON object in {source}, got {type(d).__name__}")
+        version = d.get("schema_version")
+        if version != SCHEMA_VERSION:
+            raise RecordingError(
+                f"Expected schema_version {SCHEMA_VERSION} in {source}, got {version!r}; "
+                "re-record or convert the recording with this artimodel version"
+            )
+        cam = d.get("camera")
+        if not isinstance(cam, dict):
+            raise RecordingError(f"Expected a 'camera' object in {source}, got {cam!r}")
+        try:
+            intr = Intrinsics.from_dict(cam)
+        except InputError as exc:
+            raise RecordingError(f"Bad 'camera' in {source}: {exc}") from exc
+        if "T_cam2world" not in cam:
+            raise RecordingError(f"Expected field 'camera.T_cam2world' (4x4) in {source}")
+        try:
+            T = check_transform(cam["T_cam2world"], "camera.T_cam2world")
+        except InputError as exc:
+            raise RecordingError(f"Bad field in {source}: {exc}") from exc
+        rates = {}
+        for key, default in (("frame_rate", 30.0), ("force_rate", 1000.0)):
+            v = d.get(key, default)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
+                raise RecordingError(f"Expected a positive number for '{key}' in {source}, got {v!r}")
+            rates[key] = float(v)
+        known = {"schema_version", "object", "camera", "frame_rate", "force_rate", "robot"}
+        return cls(
+            object=str(d.get("object", "unknown")),
+            intrinsics=intr,
+            T_cam2world=T,
+            robot=dict(d.get("robot") or {}),
+            extra={k: v for k, v in d.items() if k not in known},
+            **rates,
+        )
+
+
+def write_csv_table(path: str | os.PathLike[str], columns: list[str], table: ArrayLike) -> Path:
+    """Write a numeric table with a header line, full float64 precision, atomically.
+
+    Parameters
+    ----------
+    columns : list of str, length n_columns
+    table : array-like, shape (n_rows, n_columns)
+    """
+    arr = np.asarray(table, dtype=np.float64).reshape(-1, len(columns))
+    buf = io.StringIO()
+    np.savetxt(buf, arr, fmt="%.17g", delimiter=",", header=",".join(columns), comments="")
+    return atomic_write_text(path, buf.getvalue())
+
+
+def read_csv_table(
+    path: str | os.PathLike[str], columns: list[str] | tuple[str, ...] | None = None
+) -> tuple[list[str], NDArray[np.float64]]:
+    """Read a numeric CSV table with a header line.
+
+    Parameters
+    ----------
+    columns : sequence of str, optional
+        The exact header expected; a mismatch raises a RecordingError naming the file.
+
+    Returns
+    -------
+    header : list of str
+    table : ndarray, shape (n_rows, n_columns)
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"Expected the file {path}, it does not exist")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RecordingError(f"Cannot read {path} as text: {exc}") from exc
+    lines = text.splitlines()
+    if not lines:
+        raise RecordingError(f"Expected a header line in {path}, the file is empty")
+    header = [c.strip() for c in lines[0].split(",")]
+    if columns is not None and header != list(columns):
+        raise RecordingError(
+            f"Expected columns {','.join(columns)} in {path}, got {','.join(header)}"
+        )
+    rows = []
+    for i, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        parts = line.split(",")
+        if len(parts) != len(header):
+            raise RecordingError(
+                f"Expected {len(header)} values on line {i} of {path}, got {len(parts)}"
+            )
+        try:
+            rows.append([float(p) for p in parts])
+        except ValueError:
+            raise RecordingError(f"Expected numbers on line {i} of {path}, got {line!r}") from None
+    table = np.array(rows, dtype=np.float64).reshape(-1, len(header))
+    if not np.all(np.isfinite(table)):
+        r = int(np.argwhere(~np.isfinite(table))[0, 0]) + 2
+        raise RecordingError(f"Expected finite numbers in {path}, found NaN/Inf on line {r}")
+    return header, table
+
+
+def _read_json(path: Path) -> Any:
+    if not path.is_file():
+        raise RecordingError(f"Expected the file {path}, it does not exist")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise RecordingError(f"Cannot parse {path} as JSON: {exc}") from exc
+
+
+def load_meta(path: str | os.PathLike[str]) -> RecordingMeta:
+    """Read a meta.json (of a recording, or standalone for `artimodel skeleton --meta`)."""
+    path = Path(path)
+    return RecordingMeta.from_dict(_read_json(path), source=str(path))
+
+
+def _state_columns(n_joints: int) -> list[str]:
+    return ["state"] if n_joints == 1 else [f"state_{i}" for i in range(n_joints)]
+
+
+class Recording:
+    """A recording directory opened for reading. Depth frames load lazily, one at a time.
+
+    Attributes
+    ----------
+    path : Path
+    meta : RecordingMeta
+    timestamps : ndarray, shape (n_frames,)
+    robot_positions : ndarray, shape (n_frames, n_arm_joints) or None
+    demos : list of Demonstration
+    ground_truth : GroundTruth or None
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        if not self.path.is_dir():
+            raise RecordingError(
+                f"Expected a recording directory at {self.path}; it does not exist or is not a "
+                "folder (make one with `artimodel simulate` or `artimodel import-bag`)"
+            )
+        self.meta = load_meta(self.path / "meta.json")
+        depth_dir = self.path / "depth"
+        if (depth_dir / "timestamps.csv").exists():
+            _, ts = read_csv_table(depth_dir / "timestamps.csv", ["frame", "t"])
+            if not np.array_equal(ts[:, 0], np.arange(len(ts))):
+                raise RecordingError(
+                    f"Expected frames 0..{len(ts) - 1} in order in {depth_dir / 'timestamps.csv'}"
+                )
+            self.timestamps = ts[:, 1]
+        else:
+            self.timestamps = np.zeros(0)
+        for i in range(len(self.timestamps)):
+            if not self._frame_path(i).is_file():
+                raise RecordingError(f"Expected the depth frame {self._frame_path(i)}, it is missing")
+        robot_csv = self.path / "robot" / "joint_positions.csv"
+        self.robot_positions = None
+        if robot_csv.exists():
+            header, table = read_csv_table(robot_csv)
+            if header[0] != "frame" or len(table) != len(self.timestamps):
+                raise RecordingError(
+                    f"Expected {robot_csv} to start with a 'frame' column and hold one row per "
+                    f"depth frame ({len(self.timestamps)}), got {header[0]!r} and {len(table)} rows"
+                )
+            self.robot_positions = table[:, 1:]
+        self.demos = [
+            Demonstration(t=tab[:, 0], position=tab[:, 1:4], force=tab[:, 4:7])
+            for tab in (
+                read_csv_table(p, DEMO_COLUMNS)[1] for p in sorted((self.path / "demos").glob("*.csv"))
+            )
+        ]
+        for p, demo in zip(sorted((self.path / "demos").glob("*.csv")), self.demos):
+            if demo.n_samples and np.any(np.diff(demo.t) <= 0):
+                raise RecordingError(f"Expected strictly increasing times in column 't' of {p}")
+        self.ground_truth = self._load_ground_truth()
+
+    def _frame_path(self, i: int) -> Path:
+        return self.path / "depth" / f"{i:06d}.png"
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.timestamps)
+
+    @property
+    def intrinsics(self) -> Intrinsics:
+        return self.meta.intrinsics
+
+    def depth_units(self, i: int) -> NDArray[np.uint16]:
+        """Raw depth units of frame ``i``, shape (height, width), uint16."""
+        if not 0 <= i < self.n_frames:
+            raise InputError(f"Expected a frame index in [0, {self.n_frames}), got {i}")
+        units = read_depth_png(self._frame_path(i))
+        intr = self.intrinsics
+        if units.shape != (intr.height, intr.width):
+            raise RecordingError(
+                f"Expected {intr.height} x {intr.width} px in {self._frame_path(i)} (from meta.json), "
+                f"got {units.shape[0]} x {units.shape[1]}"
+            )
+        return units
+
+    def depth(self, i: int) -> NDArray[np.float64]:
+        """Metric depth of frame ``i``, shape (height, width) [m], 0 = no return."""
+        return depth_from_units(self.depth_units(i), self.intrinsics.depth_scale)
+
+    def iter_depth(self) -> Iterator[NDArray[np.float64]]:
+        for i in range(self.n_frames):
+            yield self.depth(i)
+
+    def _load_ground_truth(self) -> GroundTruth | None:
+        gt_path = self.path / "ground_truth.json"
+        if not gt_path.exists():
+            return None
+        d = _read_json(gt_path)
+        try:
+            joints = [Joint.from_dict(j) for j in d["joints"]]
+            states = np.asarray(d.get("frame_states", []), dtype=np.float64)
+        except (KeyError, TypeError) as exc:
+            raise RecordingError(f"Expected 'joints' and 'frame_states' in {gt_path}: {exc}") from exc
+        except InputError as exc:
+            raise RecordingError(f"Bad joint in {gt_path}: {exc}") from exc
+        demos = []
+        cols = ["t", *_state_columns(len(joints)), "req_fx", "req_fy", "req_fz"]
+        for p in sorted((self.path / "ground_truth").glob("demo_*.csv")):
+            tab = read_csv_table(p, cols)[1]
+            demos.append(DemoTruth(t=tab[:, 0], state=tab[:, 1:-3], required_force=tab[:, -3:]))
+        extra = {k: v for k, v in d.items() if k not in ("joints", "frame_states")}
+        return GroundTruth(joints=joints, frame_states=states, demos=demos, extra=extra)
+
+
+def load_recording(path: str | os.PathLike[str]) -> Recording:
+    """Open and check a recording directory (see module docstring)."""
+    return Recording(path)
+
+
+class RecordingWriter:
+    """Write a recording into a temporary folder; it appears at ``path`` only when complete.
+
+    Use as a context manager::
+
+        with RecordingWriter(out, meta) as w:
+            w.add_frame(depth_m, t, robot_q)
+            w.add_demo(demo, truth)
+            w.set_ground_truth(joints, frame_states)
+    """
+
+    def __init__(self, path: str | os.PathLike[str], meta: RecordingMeta) -> None:
+        self.path = Path(path)
+        self.meta = meta
+        self._ctx = None
+        self._dir: Path | None = None
+        self._times: list[float] = []
+        self._robot: list[NDArray[np.float64]] = []
+        self._n_demos = 0
+        self._gt: dict[str, Any] | None = None
+
+    def __enter__(self) -> RecordingWriter:
+        self._ctx = atomic_directory(self.path)
+        self._dir = self._ctx.__enter__()
+        (self._dir / "depth").mkdir()
+        (self._dir / "demos").mkdir()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        assert self._ctx is not None and self._dir is not None
+        if exc_type is None:
+            try:
+                self._finish()
+            except BaseException as err:
+                self._ctx.__exit__(type(err), err, err.__traceback__)
+                raise
+        return bool(self._ctx.__exit__(exc_type, exc, tb))
+
+    def add_frame(
+        self, depth_m: ArrayLike, t: float, robot_positions: ArrayLike | None = None
+    ) -> None:
+        """Add depth frame number len(frames), shape (height, width) [m]."""
+        assert self._dir is not None, "use RecordingWriter as a context manager"
+        d = np.asarray(depth_m)
+        intr = self.meta.intrinsics
+        if d.shape != (intr.height, intr.width):
+            raise InputError(f"Expected a depth frame of {intr.height} x {intr.width}, got {d.shape}")
+        units = d if d.dtype == np.uint16 else depth_to_units(d, intr.depth_scale)
+        write_depth_png(self._dir / "depth" / f"{len(self._times):06d}.png", units)
+        self._times.append(float(t))
+        if robot_positions is not None:
+            self._robot.append(np.asarray(robot_positions, dtype=np.float64).reshape(-1))
+
+    def add_demo(self, demo: Demonstration, truth: DemoTruth | None = None) -> None:
+        """Add demonstration number n_demos (and its ground truth, for simulated recordings)."""
+        assert self._dir is not None, "use RecordingWriter as a context manager"
+        name = f"demo_{self._n_demos:03d}.csv"
+        write_csv_table(self._dir / "demos" / name, list(DEMO_COLUMNS), demo.as_table())
+        if truth is not None:
+            (self._dir / "ground_truth").mkdir(exist_ok=True)
+            n_j = truth.state.shape[1]
+            cols = ["t", *_state_columns(n_j), "req_fx", "req_fy", "req_fz"]
+            write_csv_table(
+                self._dir / "ground_truth" / name,
+                cols,
+                np.column_stack([truth.t, truth.state, truth.required_force]),
+            )
+        self._n_demos += 1
+
+    def set_ground_truth(
+        self, joints: list[Joint], frame_states: ArrayLike, extra: dict[str, Any] | None = None
+    ) -> None:
+        """Set the joints and per-frame joint states, shape (n_frames, n_joints)."""
+        states = np.asarray(frame_states, dtype=np.float64).reshape(-1, max(len(joints), 1))
+        self._gt = {
+            "joints": [j.to_dict() for j in joints],
+            "frame_states": states.tolist(),
+            **(extra or {}),
+        }
+
+    def _finish(self) -> None:
+        assert self._dir is not None
+        atomic_write_json(self._dir / "meta.json", self.meta.to_dict())
+        write_csv_table(
+            self._dir / "depth" / "timestamps.csv",
+            ["frame", "t"],
+            np.column_stack([np.arange(len(self._times)), self._times]),
+        )
+        if self._robot:
+            (self._dir / "robot").mkdir()
+            q = np.vstack(self._robot)
+            write_csv_table(
+                self._dir / "robot" / "joint_positions.csv",
+                ["frame", *[f"q_{i}" for i in range(q.shape[1])]],
+                np.column_stack([np.arange(len(q)), q]),
+            )
+        if self._gt is not None:
+            atomic_write_json(self._dir / "ground_truth.json", self._gt)
