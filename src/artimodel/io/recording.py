@@ -9,6 +9,8 @@ what a real robot's logger can write.
       demos/demo_000.csv      t, x, y, z, fx, fy, fz  (end-effector position [m], force on the object [N])
       ground_truth.json       simulator only: joints and per-frame joint states
       ground_truth/demo_000.csv   t, state (or state_0..), req_fx, req_fy, req_fz
+      ground_truth/mask/000000.png  simulator only: 16-bit labels per pixel, 0 = background (floor,
+                              wall), 1 = robot, 10 = object base, 11 + k = object link of joint k
 
 A recording is written with :class:`RecordingWriter` into a temporary folder renamed into place on
 success, and read with :func:`load_recording`, which checks every part and names the file and the
@@ -381,6 +383,18 @@ class Recording:
         """Metric depth of frame ``i``, shape (height, width) [m], 0 = no return."""
         return depth_from_units(self.depth_units(i), self.intrinsics.depth_scale)
 
+    def points(self, i: int) -> NDArray[np.float64]:
+        """Points of frame ``i`` in the world frame, shape (n_points, 3) (valid depth pixels)."""
+        from ..geometry import points_from_depth
+
+        pts, _ = points_from_depth(self.depth(i), self.intrinsics, self.meta.T_cam2world)
+        return pts
+
+    def mask(self, i: int) -> NDArray[np.uint16] | None:
+        """Simulator label mask of frame ``i``, shape (height, width), or None (see module doc)."""
+        p = self.path / "ground_truth" / "mask" / f"{i:06d}.png"
+        return read_depth_png(p) if p.exists() else None
+
     def iter_depth(self) -> Iterator[NDArray[np.float64]]:
         for i in range(self.n_frames):
             yield self.depth(i)
@@ -450,9 +464,14 @@ class RecordingWriter:
         return bool(self._ctx.__exit__(exc_type, exc, tb))
 
     def add_frame(
-        self, depth_m: ArrayLike, t: float, robot_positions: ArrayLike | None = None
+        self,
+        depth_m: ArrayLike,
+        t: float,
+        robot_positions: ArrayLike | None = None,
+        mask: ArrayLike | None = None,
     ) -> None:
-        """Add depth frame number len(frames), shape (height, width) [m]."""
+        """Add depth frame number len(frames), shape (height, width) [m] (or uint16 units), with
+        the arm's joint positions and, for simulated recordings, the label mask (see module doc)."""
         assert self._dir is not None, "use RecordingWriter as a context manager"
         d = np.asarray(depth_m)
         intr = self.meta.intrinsics
@@ -463,6 +482,13 @@ class RecordingWriter:
         self._times.append(float(t))
         if robot_positions is not None:
             self._robot.append(np.asarray(robot_positions, dtype=np.float64).reshape(-1))
+        if mask is not None:
+            mask_dir = self._dir / "ground_truth" / "mask"
+            mask_dir.mkdir(parents=True, exist_ok=True)
+            m = np.asarray(mask)
+            if m.shape != d.shape:
+                raise InputError(f"Expected a mask of shape {d.shape}, got {m.shape}")
+            write_depth_png(mask_dir / f"{len(self._times) - 1:06d}.png", m.astype(np.uint16))
 
     def add_demo(self, demo: Demonstration, truth: DemoTruth | None = None) -> None:
         """Add demonstration number n_demos (and its ground truth, for simulated recordings)."""
