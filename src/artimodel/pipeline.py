@@ -1,0 +1,429 @@
+"""The two verbs users call: :func:`build_model` (a recording -> an :class:`ArticulatedModel`) and
+:func:`plan` (a model + one new frame -> the current joint state and the force profile of a task),
+plus :func:`observe` (one frame -> object cloud and skeleton) that both use.
+
+Data flow (DESIGN.md), left to right::
+
+    frames -> object clouds (robot filtered) -> skeletons -> node traces -> joint count / chain joints
+    demos  -> joint from the end-effector trajectories (single joint) -> joint state of every sample
+           -> phases -> DTW / GMM / GMR force policy
+    frames + joints -> state reference (reference cloud labelled by the joint that moves it)
+
+For a single-joint object the joint comes from the demonstrations' end-effector trajectories (the
+paper's section 2.2: "given the positional trajectories of the end-effector"), which are far less
+noisy than skeleton node traces; the node traces decide the joint count (eq. 3) and, for a chain,
+give every joint. The joint-state zero is the first demonstration sample (the handle at rest), so
+the force policy, the state reference and the state estimate share one convention.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import __version__
+from .errors import KinematicsError, VisionError
+from .geometry import joint_state_from_points
+from .progress import ProgressFn, report
+from .types import ArticulatedModel, Joint, JointType, Skeleton
+
+__all__ = [
+    "BuildParams",
+    "BuildReport",
+    "FrameObservation",
+    "PlanResult",
+    "observe",
+    "robot_pose_for_frame",
+    "build_model",
+    "estimate_state",
+    "plan",
+]
+
+
+@dataclass
+class BuildParams:
+    """Parameters of :func:`build_model`.
+
+    Attributes
+    ----------
+    segmentation : artimodel.vision.SegmentationParams or None
+    skeleton : artimodel.vision.SkeletonParams or None
+    joint_method : {"bic", "paper"}
+        Joint characterisation (``kinematics.joints.fit_joint``).
+    max_frames : int or None
+        Use at most this many frames, evenly spread (None: all).
+    learn_force : bool
+        Learn the force policy from the demonstrations (when there are at least two).
+    random_state : int
+    """
+
+    segmentation: Any = None
+    skeleton: Any = None
+    joint_method: str = "bic"
+    max_frames: int | None = None
+    learn_force: bool = True
+    random_state: int = 0
+
+
+@dataclass
+class FrameObservation:
+    """What one frame shows: the object's cloud and its skeleton.
+
+    Attributes
+    ----------
+    object_cloud : artimodel.vision.ObjectCloud
+    skeleton_result : artimodel.vision.SkeletonResult or None
+        None when no skeleton could be extracted (``error`` says why).
+    error : str
+    seconds : float
+    """
+
+    object_cloud: Any
+    skeleton_result: Any
+    error: str = ""
+    seconds: float = 0.0
+
+    @property
+    def points(self) -> NDArray[np.float64]:
+        return self.object_cloud.points
+
+    @property
+    def skeleton(self) -> Skeleton | None:
+        return None if self.skeleton_result is None else self.skeleton_result.skeleton
+
+
+@dataclass
+class BuildReport:
+    """Everything :func:`build_model` measured on the way (figures, evaluation, notes).
+
+    Attributes
+    ----------
+    timings : dict of str to float
+        Seconds per stage.
+    observations : list of FrameObservation
+    frame_indices : ndarray, shape (n_used,)
+    traces : ndarray, shape (n_used, n_tracks, 3)
+    trace_analysis : artimodel.kinematics.TraceAnalysis or None
+    trace_joints : list of Joint
+        Joints fitted to the skeleton node traces (vision only).
+    demo_fit : artimodel.kinematics.JointFit or None
+        Joint fitted to the demonstrations' end-effector trajectories.
+    frame_states : ndarray, shape (n_used, n_joints)
+        Joint state of every used frame in the model's convention.
+    demo_states : list of ndarray
+        Joint state of every demonstration sample.
+    notes : list of str
+    """
+
+    timings: dict[str, float] = field(default_factory=dict)
+    observations: list[FrameObservation] = field(default_factory=list)
+    frame_indices: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
+    traces: NDArray[np.float64] | None = None
+    trace_analysis: Any = None
+    trace_joints: list[Joint] = field(default_factory=list)
+    demo_fit: Any = None
+    frame_states: NDArray[np.float64] | None = None
+    demo_states: list[NDArray[np.float64]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+
+def robot_pose_for_frame(recording, i: int):
+    """The arm's pose in frame ``i`` for the self-filter, or None when the recording has none."""
+    if not recording.meta.robot or recording.robot_positions is None:
+        return None
+    from .vision import RobotPose
+
+    return RobotPose.from_meta(recording.meta.robot, recording.robot_positions[i])
+
+
+def observe(
+    points_world: ArrayLike, robot=None, params: BuildParams | None = None
+) -> FrameObservation:
+    """Object cloud and skeleton of one frame (paper sections 2.1.1-2.1.3).
+
+    Parameters
+    ----------
+    points_world : array-like, shape (n_points, 3)
+        The frame's points in the world frame (``Recording.points(i)``).
+    robot : artimodel.vision.RobotPose, optional
+        The arm in this frame, filtered out.
+    params : BuildParams, optional
+
+    Returns
+    -------
+    FrameObservation
+        ``skeleton_result`` is None (and ``error`` set) when the cloud yields no skeleton; a cloud
+        that holds no object at all raises.
+
+    Raises
+    ------
+    VisionError
+        No object in the frame.
+    """
+    from .vision import extract_skeleton, object_cloud_from_points
+
+    params = params or BuildParams()
+    t0 = time.perf_counter()
+    cloud = object_cloud_from_points(points_world, params.segmentation, robot=robot)
+    try:
+        result = extract_skeleton(
+            cloud.points, params.skeleton, base_normal=getattr(cloud, "base_normal", None)
+        )
+        error = ""
+    except VisionError as exc:
+        result, error = None, str(exc)
+    return FrameObservation(cloud, result, error, time.perf_counter() - t0)
+
+
+def _frame_states_from_demo(recording, joint: Joint, frame_t: NDArray) -> NDArray | None:
+    """States of frames recorded during a demonstration (same clock), else None."""
+    for demo in recording.demos:
+        if demo.n_samples >= 2 and demo.t[0] <= frame_t.min() and frame_t.max() <= demo.t[-1]:
+            pos = np.column_stack([np.interp(frame_t, demo.t, demo.position[:, k]) for k in range(3)])
+            return joint_state_from_points(joint, pos)[:, None]
+    return None
+
+
+def build_model(
+    recording,
+    name: str | None = None,
+    params: BuildParams | None = None,
+    progress: ProgressFn | None = None,
+) -> tuple[ArticulatedModel, BuildReport]:
+    """Build the model Obj = (S, J, f) of eq. (1) from a recording.
+
+    Parameters
+    ----------
+    recording : artimodel.io.Recording
+    name : str, optional
+        Model name (default: the recording's object name).
+    params : BuildParams, optional
+    progress : callable (stage, fraction), optional
+
+    Returns
+    -------
+    model : ArticulatedModel
+    report : BuildReport
+
+    Raises
+    ------
+    VisionError, KinematicsError, HapticsError
+        When the recording holds too little to model the object (messages say what).
+    """
+    from .kinematics import (
+        analyse_traces,
+        fit_joint_from_demos,
+        make_state_reference,
+        track_nodes,
+    )
+
+    params = params or BuildParams()
+    rep = BuildReport()
+    n = recording.n_frames
+    if n < 2:
+        raise VisionError(
+            f"Expected at least 2 depth frames in {recording.path} to see the object move, got {n}"
+        )
+    idx = np.arange(n)
+    if params.max_frames is not None and n > params.max_frames:
+        idx = np.unique(np.round(np.linspace(0, n - 1, params.max_frames)).astype(np.int64))
+    rep.frame_indices = idx
+
+    # --- vision: one frame at a time -------------------------------------------------------
+    t0 = time.perf_counter()
+    for k, i in enumerate(idx):
+        obs = observe(recording.points(int(i)), robot_pose_for_frame(recording, int(i)), params)
+        rep.observations.append(obs)
+        report(progress, "skeletons", (k + 1) / len(idx))
+    rep.timings["vision"] = time.perf_counter() - t0
+    failed = [int(i) for i, o in zip(idx, rep.observations) if o.skeleton is None]
+    if failed:
+        rep.notes.append(f"no skeleton in frames {failed}")
+    good = [o for o in rep.observations if o.skeleton is not None]
+    if len(good) < 2:
+        raise VisionError(
+            f"Expected a skeleton in at least 2 frames of {recording.path}, got {len(good)}: "
+            f"{rep.observations[0].error if rep.observations else ''}"
+        )
+
+    # --- kinematics: traces, joint count, joints ---------------------------------------------
+    t0 = time.perf_counter()
+    node_sets = [o.skeleton.nodes if o.skeleton is not None else np.zeros((0, 3)) for o in rep.observations]
+    rep.traces = track_nodes(node_sets)
+    try:
+        rep.trace_analysis = analyse_traces(rep.traces, method=params.joint_method)
+        rep.trace_joints = list(rep.trace_analysis.joints)
+        n_joints = int(rep.trace_analysis.count.n_joints)
+    except KinematicsError as exc:
+        rep.notes.append(f"node traces gave no joint: {exc}")
+        n_joints = 1 if recording.demos else 0
+    report(progress, "joints", 0.5)
+    demos = [d for d in recording.demos if d.n_samples >= 3]
+    joints: list[Joint]
+    if n_joints <= 1 and demos:
+        rep.demo_fit = fit_joint_from_demos(
+            [d.position for d in demos], method=params.joint_method,
+            random_state=params.random_state,
+        )
+        joints = [rep.demo_fit.joint]
+        if not joints[0].name:
+            joints[0].name = "joint_0"
+    elif rep.trace_joints:
+        joints = rep.trace_joints
+    else:
+        raise KinematicsError(
+            f"No joint found in {recording.path}: the skeleton nodes do not move and there are no "
+            "demonstrations; record frames while the object moves"
+        )
+    rep.timings["kinematics"] = time.perf_counter() - t0
+    report(progress, "joints", 1.0)
+
+    # --- joint state of every frame in the model's convention --------------------------------
+    t_frames = recording.timestamps[idx]
+    frame_states = None
+    if len(joints) == 1 and demos and joints[0].type is not JointType.RIGID:
+        frame_states = _frame_states_from_demo(recording, joints[0], t_frames)
+    if frame_states is None and rep.trace_analysis is not None:
+        frame_states = np.asarray(rep.trace_analysis.frame_states, dtype=float).reshape(len(idx), -1)
+        if frame_states.shape[1] != len(joints):
+            frame_states = None
+    rep.frame_states = frame_states
+
+    # --- haptics -----------------------------------------------------------------------------
+    t0 = time.perf_counter()
+    policy = None
+    if params.learn_force and len(joints) == 1 and len(demos) >= 2:
+        from .haptics import demonstration_states, fit_force_policy
+
+        rep.demo_states = demonstration_states(joints[0], demos)
+        policy = fit_force_policy(joints[0], demos, random_state=params.random_state)
+    elif params.learn_force and len(joints) > 1:
+        rep.notes.append("force policy not learned: learned for single-joint objects only")
+    rep.timings["haptics"] = time.perf_counter() - t0
+    report(progress, "force policy", 1.0)
+
+    # --- state reference and reference skeleton ----------------------------------------------
+    t0 = time.perf_counter()
+    ref_points = ref_link = ref_state = None
+    usable = [k for k, o in enumerate(rep.observations) if len(o.points) >= 10]
+    if frame_states is not None and usable:
+        ref_points, ref_link, ref_state = make_state_reference(
+            [rep.observations[k].points for k in usable], frame_states[usable], joints
+        )
+    else:
+        rep.notes.append("no state reference: the frames' joint states are unknown")
+    first_good = next(k for k, o in enumerate(rep.observations) if o.skeleton is not None)
+    rep.timings["reference"] = time.perf_counter() - t0
+    report(progress, "reference", 1.0)
+
+    model = ArticulatedModel(
+        name=name or recording.meta.object,
+        skeleton=rep.observations[first_good].skeleton,
+        joints=joints,
+        force_policy=policy,
+        reference_points=ref_points,
+        reference_link=ref_link,
+        reference_state=ref_state,
+        provenance={
+            "source": str(recording.path),
+            "object": recording.meta.object,
+            "artimodel_version": __version__,
+            "seed": recording.meta.extra.get("seed"),
+            "joint_method": params.joint_method,
+            "n_frames": int(len(idx)),
+            "n_demos": len(demos),
+            "joint_source": "demonstrations" if rep.demo_fit is not None else "node traces",
+        },
+    )
+    return model, rep
+
+
+def estimate_state(model: ArticulatedModel, object_points: ArrayLike) -> NDArray[np.float64]:
+    """Current joint state(s) of the modelled object from its cloud in one frame.
+
+    Parameters
+    ----------
+    model : ArticulatedModel
+        Needs ``reference_points`` (built by :func:`build_model`).
+    object_points : array-like, shape (n_points, 3)
+
+    Returns
+    -------
+    states : ndarray, shape (n_joints,)
+    """
+    from .kinematics import estimate_joint_state
+
+    if model.reference_points is None or model.reference_state is None:
+        raise KinematicsError(
+            f"Model {model.name!r} has no state reference; rebuild it with `artimodel model` from a "
+            "recording whose frames show the object moving"
+        )
+    return estimate_joint_state(
+        model.joints, model.reference_points, model.reference_link, model.reference_state,
+        object_points,
+    )
+
+
+@dataclass
+class PlanResult:
+    """Result of :func:`plan`.
+
+    Attributes
+    ----------
+    state : ndarray, shape (n_joints,)
+        Estimated current joint state(s).
+    profile : artimodel.haptics.Profile
+        States and forces from the current state to the goal.
+    observation : FrameObservation
+    """
+
+    state: NDArray[np.float64]
+    profile: Any
+    observation: FrameObservation
+
+
+def plan(
+    model: ArticulatedModel,
+    points_world: ArrayLike,
+    goal: str = "open-close",
+    robot=None,
+    params: BuildParams | None = None,
+    n_points: int = 200,
+) -> PlanResult:
+    """Estimate the current state from one frame and generate the force profile of a task.
+
+    Parameters
+    ----------
+    model : ArticulatedModel
+        With a force policy.
+    points_world : array-like, shape (n_points, 3)
+    goal : {"open-close", "open", "close"}
+    robot : artimodel.vision.RobotPose, optional
+    params : BuildParams, optional
+    n_points : int
+
+    Returns
+    -------
+    PlanResult
+    """
+    from .errors import HapticsError
+
+    if model.force_policy is None:
+        raise HapticsError(
+            f"Model {model.name!r} has no force policy (it was built without demonstrations); "
+            "rebuild it from a recording with at least two demonstrations"
+        )
+    obs = observe(points_world, robot, params)
+    state = estimate_state(model, obs.points)
+    joint = model.joints[model.force_policy.joint]
+    s = float(state[model.force_policy.joint])
+    profile = model.force_policy.profile(
+        s, goal, n_points=n_points,
+        open_state=joint.upper if joint.upper > joint.lower else None,
+        closed_state=joint.lower if joint.upper > joint.lower else None,
+    )
+    return PlanResult(state=state, profile=profile, observation=obs)
