@@ -359,7 +359,7 @@ def _recognition(results: list[dict[str, Any]], only: str | None = None) -> dict
     refs: dict[str, Any] = {}
     for r in results:
         if "model" in r and r["model"].skeleton is not None and r["object"] not in refs:
-            refs[r["object"]] = r["model"].skeleton
+            refs[r["object"]] = r["model"]
     hits = total = 0
     for r in results:
         if only is not None and r["object"] != only:

@@ -57,6 +57,7 @@ def _model_one(name: str, out: Path, seed: int, frames: int, demos: int, store, 
     from .sim import simulate_recording
 
     t0 = time.perf_counter()
+    (out / "recordings").mkdir(parents=True, exist_ok=True)
     rec_dir = simulate_recording(name, out / "recordings" / name, frames=frames, demos=demos, seed=seed)
     t_sim = time.perf_counter() - t0
     rec = load_recording(rec_dir)

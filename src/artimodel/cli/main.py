@@ -85,7 +85,10 @@ def _stdout_to_stderr() -> Iterator[int]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # usage errors (2) and --help / --version (0) as a return code
+        return int(exc.code or 0)
     try:
         with _stdout_to_stderr():
             out: Output = args._run(args)

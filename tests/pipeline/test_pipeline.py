@@ -1,0 +1,80 @@
+"""pipeline.build_model / plan on a simulated car door, against the simulator's ground truth."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from artimodel.errors import HapticsError, VisionError
+from artimodel.geometry import axis_angle_error, line_to_line_distance
+from artimodel.types import ArticulatedModel, JointType
+
+
+def test_model_joint_matches_ground_truth(car_door_recording, car_door_model):
+    model, report = car_door_model
+    gt = car_door_recording.ground_truth.joints[0]
+    assert model.n_joints == 1
+    j = model.joints[0]
+    assert j.type is JointType.REVOLUTE
+    assert math.degrees(axis_angle_error(j.axis, gt.axis)) <= 0.5
+    assert line_to_line_distance(j.axis, j.origin, gt.axis, gt.origin) <= 0.005
+    demo_states = np.concatenate([d.state[:, 0] for d in car_door_recording.ground_truth.demos])
+    assert abs(j.upper - demo_states.max()) <= math.radians(2.0)
+    assert abs(j.lower - demo_states.min()) <= math.radians(2.0)
+    assert report.trace_analysis is not None and report.trace_analysis.count.n_joints == 1
+
+
+def test_model_has_policy_reference_and_round_trips(car_door_model):
+    model, _ = car_door_model
+    assert model.force_policy is not None
+    assert model.skeleton is not None and model.skeleton.plane_like
+    assert model.reference_points is not None and len(model.reference_points) > 100
+    assert np.any(model.reference_link == 0)
+    back = ArticulatedModel.from_dict(json.loads(json.dumps(model.to_dict())))
+    assert back == model
+
+
+def test_frame_states_follow_ground_truth(car_door_recording, car_door_model):
+    _, report = car_door_model
+    truth = car_door_recording.ground_truth.frame_states[report.frame_indices, 0]
+    assert np.max(np.abs(report.frame_states[:, 0] - truth)) <= math.radians(1.0)
+
+
+@pytest.mark.parametrize("state_deg", [8.0, 40.0])
+def test_plan_from_one_frame(car_door_model, state_deg):
+    from artimodel.episode import observe_sim_frame
+    from artimodel.pipeline import plan
+
+    model, _ = car_door_model
+    s = math.radians(state_deg)
+    pts, robot, *_ = observe_sim_frame("car_door", [s], seed=11)
+    result = plan(model, pts, robot=robot)
+    assert abs(math.degrees(result.state[0] - s)) <= 1.0
+    prof = result.profile
+    assert prof.states[0] == pytest.approx(result.state[0], abs=1e-9)
+    assert prof.phases[0] == "open" and prof.phases[-1] == "close"
+    assert prof.states.max() == pytest.approx(model.joints[0].upper, abs=1e-6)
+    assert prof.states[-1] == pytest.approx(model.joints[0].lower, abs=1e-6)
+
+
+def test_plan_needs_a_policy(car_door_model):
+    from artimodel.pipeline import plan
+
+    model, _ = car_door_model
+    bare = ArticulatedModel(name="bare", joints=model.joints)
+    with pytest.raises(HapticsError, match="has no force policy"):
+        plan(bare, np.zeros((10, 3)))
+
+
+def test_build_model_needs_frames(car_door_recording, tmp_path):
+    from artimodel.pipeline import build_model
+
+    class OneFrame:
+        n_frames = 1
+        path = tmp_path
+
+    with pytest.raises(VisionError, match="at least 2 depth frames"):
+        build_model(OneFrame())
