@@ -1,0 +1,437 @@
+"""Simulated recordings: depth frames at 30 Hz during kinesthetic demonstrations, demonstrations at
+1 kHz and the simulator's ground truth, written with :class:`artimodel.io.RecordingWriter`."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import SimulationError
+from ..io.recording import Demonstration, DemoTruth, RecordingMeta, RecordingWriter
+from ..progress import report
+from ..types import Intrinsics, JointType
+from .camera import KinectCamera, apply_kinect_noise
+from .ground_truth import demo_truth_force
+from .objects import ObjectSpec, object_spec
+from .teaching import FORCE_NOISE_N, POSITION_NOISE_M, DemoPlan, make_plan, teach
+from .world import LABEL_BACKGROUND, LABEL_ROBOT, ROBOT_URDF, World
+
+__all__ = [
+    "simulate_recording",
+    "render_frame",
+    "make_world",
+    "object_joints",
+    "place_camera",
+    "label_mask",
+    "FRAME_RATE",
+    "FORCE_RATE",
+    "DEFAULT_FRAMES",
+    "DEFAULT_DEMOS",
+    "DEFAULT_DEMO_S",
+]
+
+FRAME_RATE = 30.0
+FORCE_RATE = 1000.0
+DEFAULT_FRAMES = 30
+DEFAULT_DEMOS = 3
+DEFAULT_DEMO_S = 7.0
+NOISES = ("kinect", "none")
+
+
+def _check_int(value: Any, name: str, flag: str, minimum: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise SimulationError(
+            f"Expected {name} to be an integer >= {minimum}, got {value!r}; pass {flag} N with "
+            f"N >= {minimum}"
+        )
+    return int(value)
+
+
+def _check_out(out: str | os.PathLike[str]) -> Path:
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise SimulationError(
+            f"Cannot write the recording to {path}: a file of that name exists; "
+            "choose another --out"
+        )
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise SimulationError(
+            f"Cannot write the recording to {path}: its folder {parent} does not "
+            "exist; create it first or choose another --out"
+        )
+    if not os.access(parent, os.W_OK):
+        raise SimulationError(
+            f"Cannot write the recording to {path}: folder {parent} is not "
+            "writable; choose another --out"
+        )
+    return path
+
+
+def make_world(
+    object_name: str | None = None,
+    urdf: str | os.PathLike[str] | None = None,
+    joint: str | None = None,
+    spec: ObjectSpec | None = None,
+) -> World:
+    """Build the simulated world (robot, object, floor, wall) for a built-in object or a URDF."""
+    if spec is None:
+        spec = object_spec(object_name, urdf, joint)
+    return World(spec)
+
+
+def place_camera(world: World) -> KinectCamera:
+    """The Kinect above and behind the robot, looking at the object, far enough back that the
+    object's whole swept volume is in view (with a 3 % margin)."""
+    corners = world.swept_points()
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    target = 0.5 * (lo + hi)
+    dxy = target[:2] / max(float(np.linalg.norm(target[:2])), 1e-9)
+    back = np.array([-dxy[0], -dxy[1], 0.0])
+    for extra in np.arange(0.0, 3.0, 0.05):
+        eye = np.array([0.0, 0.0, 1.8]) + back * (0.35 + extra) + np.array([0, 0, 0.2 * extra])
+        cam = KinectCamera.looking_at(eye, target)
+        T = cam.T_cam2world
+        pc = (corners - T[:3, 3]) @ T[:3, :3]
+        u = cam.intrinsics.fx * pc[:, 0] / pc[:, 2] + cam.intrinsics.cx
+        v = cam.intrinsics.fy * pc[:, 1] / pc[:, 2] + cam.intrinsics.cy
+        W, H = cam.intrinsics.width, cam.intrinsics.height
+        if (
+            np.all(pc[:, 2] > 0.6)
+            and u.min() > 0.03 * W
+            and u.max() < 0.97 * W
+            and v.min() > 0.03 * H
+            and v.max() < 0.97 * H
+        ):
+            return cam
+    return cam
+
+
+def label_mask(world: World, seg: NDArray) -> NDArray[np.uint16]:
+    """Per-pixel labels from PyBullet's segmentation buffer, shape (height, width): 0 background
+    (floor, wall, nothing), 1 robot, 10 object base, 11 + k object link moved by joint k."""
+    seg = np.asarray(seg, dtype=np.int64)
+    uid = np.where(seg >= 0, seg & ((1 << 24) - 1), -1)
+    link = np.where(seg >= 0, (seg >> 24) - 1, -2)
+    out = np.full(seg.shape, LABEL_BACKGROUND, dtype=np.uint16)
+    out[uid == world.robot] = LABEL_ROBOT
+    for lk, lab in world.link_labels().items():
+        out[(uid == world.obj) & (link == lk)] = lab
+    return out
+
+
+def _noisy(depth: NDArray, intr: Intrinsics, noise: str, rng: np.random.Generator) -> NDArray:
+    if noise == "kinect":
+        return apply_kinect_noise(depth, intr, rng)
+    d = depth.copy()
+    d[(d < 0.5) | (d > 4.5)] = 0.0
+    return d
+
+
+def _initial_states(
+    world: World, initial_state: ArrayLike | None, leave_room: bool = True
+) -> NDArray:
+    lo, hi = world.state_limits()
+    if initial_state is None:
+        return np.clip(np.zeros(world.n_joints), lo, hi)
+    s = np.atleast_1d(np.asarray(initial_state, dtype=float)).reshape(-1)
+    if s.size == 1 and world.n_joints > 1:
+        s = np.r_[s, np.zeros(world.n_joints - 1)]
+    if s.size != world.n_joints or not np.all(np.isfinite(s)):
+        raise SimulationError(
+            f"Expected an initial state with {world.n_joints} value(s), got {initial_state!r}"
+        )
+    unit = "rad" if world.joints[0].type is JointType.REVOLUTE else "m"
+    top = hi - 0.05 * (hi - lo) if leave_room else hi
+    if np.any(s < lo - 1e-9) or np.any(s > top + 1e-9):
+        why = " (the joint range, leaving room to open)" if leave_room else " (the joint range)"
+        raise SimulationError(
+            f"Expected the initial state within [{lo.round(4).tolist()}, "
+            f"{top.round(4).tolist()}] {unit}{why}, got {s.tolist()}; pass --initial-state X "
+            "in that range"
+        )
+    return np.clip(s, lo, hi)
+
+
+def _check_noise(noise: str) -> str:
+    if noise not in NOISES:
+        raise SimulationError(f"Expected noise one of {list(NOISES)}, got {noise!r}")
+    return noise
+
+
+def _handle_half_length(world: World) -> float:
+    return 0.05
+
+
+def _grasp(world: World, offset: float, q_arm: NDArray | None = None) -> NDArray:
+    q = world.ik_to_handle(offset, q_arm)
+    world.set_arm(q)
+    err = float(np.linalg.norm(world.ee_world() - world.handle_world(offset)))
+    if err > 5e-3:
+        raise SimulationError(
+            f"The robot cannot reach the handle of {world.spec.name!r} (IK error {err * 1000:.0f} "
+            "mm); the object is placed out of reach"
+        )
+    world.grasp(offset)
+    return q
+
+
+@dataclass
+class _FrameSchedule:
+    steps: dict[int, int]  # step index -> frame index
+
+
+def _frame_schedule(plan: DemoPlan, frames: int, dt: float) -> _FrameSchedule:
+    """Frames on the 30 Hz grid, spread evenly over the opening part of the plan."""
+    n_grid = int(math.floor(plan.opening_duration * FRAME_RATE + 1e-9))
+    if frames > n_grid:
+        raise SimulationError(f"internal: {frames} frames need a longer opening ({n_grid} slots)")
+    idx = (
+        np.unique(np.rint(np.linspace(1, n_grid, frames)).astype(int))
+        if frames
+        else np.zeros(0, int)
+    )
+    steps = {int(round(k / FRAME_RATE / dt)) - 1: f for f, k in enumerate(idx)}
+    return _FrameSchedule(steps)
+
+
+def simulate_recording(
+    object_name: str | None,
+    out: str | os.PathLike[str],
+    frames: int = DEFAULT_FRAMES,
+    demos: int = DEFAULT_DEMOS,
+    seed: int = 0,
+    noise: str = "kinect",
+    initial_state: ArrayLike | None = None,
+    urdf: str | os.PathLike[str] | None = None,
+    joint: str | None = None,
+    progress: Callable[[str, float], None] | None = None,
+    demo_duration_s: float = DEFAULT_DEMO_S,
+) -> Path:
+    """Simulate kinesthetic teaching of an object and write a recording directory.
+
+    Depth frames (``frames`` of them, 30 Hz grid) are taken during the opening of the first
+    demonstration, with the arm in view; then ``demos`` demonstrations (the first is the one seen
+    by the camera) are written at 1 kHz with the wrist sensor's force, and the ground truth.
+
+    Parameters
+    ----------
+    object_name : str or None
+        Built-in object (``artimodel.sim.BUILTIN_OBJECTS``), or a name for the URDF object.
+    out : path
+        Recording directory (written atomically; replaced if it exists).
+    frames, demos : int
+        Number of depth frames and of demonstrations (>= 0).
+    seed : int
+        Same seed, same bytes.
+    noise : {"kinect", "none"}
+    initial_state : float or array-like, shape (n_joints,), optional
+        Joint state(s) the object starts in (default: closed, 0).
+    urdf, joint : optional
+        Any URDF and the name of the joint to model.
+    progress : callable (stage, fraction), optional
+    demo_duration_s : float
+        Mean duration of a demonstration [s] (varied by +-15 %).
+
+    Returns
+    -------
+    path : Path
+    """
+    frames = _check_int(frames, "the number of frames", "--frames")
+    demos = _check_int(demos, "the number of demonstrations", "--demos")
+    noise = _check_noise(noise)
+    if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)):
+        raise SimulationError(f"Expected an integer seed, got {seed!r}")
+    out = _check_out(out)
+    if frames == 0 and demos == 0:
+        raise SimulationError("Nothing to simulate: pass --frames N or --demos K with N, K > 0")
+    rng = np.random.default_rng(int(seed))
+    world = make_world(object_name, urdf, joint)
+    try:
+        return _simulate(
+            world,
+            out,
+            frames,
+            demos,
+            int(seed),
+            noise,
+            initial_state,
+            rng,
+            progress,
+            float(demo_duration_s),
+        )
+    finally:
+        world.close()
+
+
+def _simulate(world, out, frames, demos, seed, noise, initial_state, rng, progress, demo_s) -> Path:
+    spec = world.spec
+    start = _initial_states(world, initial_state)
+    lo, hi = world.state_limits()
+    cam = place_camera(world)
+    intr = cam.intrinsics
+    fractions = [jp.demo_fraction for jp in spec.joints]
+    plans = []
+    for _ in range(max(demos, 1)):
+        plan = make_plan(
+            lo, hi, start, rng, fractions, spec.phased, demo_s, _handle_half_length(world)
+        )
+        plans.append(plan)
+    # the first demonstration is the one the camera records: long enough for the frames
+    need = (frames + 1) / FRAME_RATE
+    if plans[0].opening_duration < need:
+        plans[0].durations = plans[0].durations * (need / plans[0].opening_duration)
+    robot_meta = {
+        "urdf": ROBOT_URDF,
+        "T_base2world": np.eye(4).tolist(),
+        "joint_names": [world.pb.getJointInfo(world.robot, j)[1].decode() for j in range(7)],
+    }
+    meta = RecordingMeta(
+        object=spec.name,
+        intrinsics=intr,
+        T_cam2world=cam.T_cam2world,
+        frame_rate=FRAME_RATE,
+        force_rate=FORCE_RATE,
+        robot=robot_meta,
+        extra={
+            "simulator": {
+                "engine": "pybullet",
+                "seed": seed,
+                "noise": noise,
+                "object": spec.description,
+                "force_noise_N": FORCE_NOISE_N,
+                "position_noise_m": POSITION_NOISE_M,
+            }
+        },
+    )
+    gt_joints = world.ground_truth_joints()
+    frame_states: list[NDArray] = []
+    total = sum(p.duration for p in plans[: max(demos, 1)])
+    done = [0.0]
+    with RecordingWriter(out, meta) as writer:
+        q_arm = None
+        for k, plan in enumerate(plans):
+            world.set_object_state(plan.waypoints[0])
+            q_arm = _grasp(world, plan.slide(0.0), q_arm)
+            schedule = _frame_schedule(plan, frames, world.dt) if k == 0 else _FrameSchedule({})
+
+            def on_step(i: int, t: float, schedule=schedule) -> None:
+                f = schedule.steps.get(i)
+                if f is None:
+                    return
+                depth, seg = cam.render(world.pb)
+                mask = label_mask(world, seg)
+                q, _ = world.arm_state()
+                writer.add_frame(_noisy(depth, intr, noise, rng), t, q, mask)
+                frame_states.append(world.object_state()[0])
+
+            def prog(x: float, plan=plan) -> None:
+                report(progress, "simulating", (done[0] + x * plan.duration) / total)
+
+            trace = teach(world, plan, on_step=on_step, progress=prog)
+            done[0] += plan.duration
+            if k < demos:
+                n = len(trace.t)
+                pos = trace.position + rng.normal(0.0, POSITION_NOISE_M, (n, 3))
+                force = trace.force_sensor + rng.normal(0.0, FORCE_NOISE_N, (n, 3))
+                req = demo_truth_force(world, trace)
+                writer.add_demo(
+                    Demonstration(t=trace.t, position=pos, force=force),
+                    DemoTruth(t=trace.t, state=trace.state, required_force=req),
+                )
+        extra = {
+            "object": spec.name,
+            "description": spec.description,
+            "handle_link": spec.handle_link,
+            "handle_point_link": [float(x) for x in spec.handle_point],
+            "handle_dir_link": [float(x) for x in spec.handle_dir],
+            "links": world.object_link_names(),
+            "link_labels": {str(k): v for k, v in world.link_labels().items()},
+            "object_pose": {
+                "position": [float(x) for x in spec.position],
+                "yaw_rad": float(spec.yaw_rad),
+                "scale": float(spec.scale),
+            },
+            "urdf": str(spec.urdf_path),
+            "joint_params": [
+                {"name": jp.name, "friction": jp.friction, "damping": jp.damping}
+                for jp in spec.joints
+            ],
+            "demo_grasp_offsets_m": [list(p.slide_m) for p in plans[:demos]],
+        }
+        writer.set_ground_truth(
+            gt_joints, np.array(frame_states).reshape(-1, world.n_joints), extra
+        )
+    report(progress, "simulating", 1.0)
+    return Path(out)
+
+
+def render_frame(
+    object_name: str | None,
+    states: ArrayLike,
+    seed: int = 0,
+    noise: str = "kinect",
+    robot_q: ArrayLike | None = None,
+    urdf: str | os.PathLike[str] | None = None,
+    joint: str | None = None,
+    grasp: bool = True,
+) -> tuple[NDArray, Intrinsics, NDArray, NDArray, NDArray]:
+    """Render one depth frame of an object at given joint state(s).
+
+    The robot holds the handle (IK) unless ``robot_q`` is given (or ``grasp=False``: arm at its
+    rest pose). The camera is placed as in :func:`simulate_recording` for the same object.
+
+    Returns
+    -------
+    depth_m : ndarray, shape (480, 640)
+    intrinsics : Intrinsics
+    T_cam2world : ndarray, shape (4, 4)
+    mask : ndarray, shape (480, 640), uint16 labels
+    robot_q : ndarray, shape (7,)
+    """
+    noise = _check_noise(noise)
+    rng = np.random.default_rng(int(seed))
+    world = make_world(object_name, urdf, joint)
+    try:
+        cam = place_camera(world)
+        s = np.atleast_1d(np.asarray(states, dtype=float)).reshape(-1)
+        lo, hi = world.state_limits()
+        if s.size != world.n_joints or np.any(s < lo - 1e-9) or np.any(s > hi + 1e-9):
+            raise SimulationError(
+                f"Expected {world.n_joints} joint state(s) within [{lo.tolist()}, {hi.tolist()}], "
+                f"got {s.tolist()}"
+            )
+        world.set_object_state(s)
+        if robot_q is not None:
+            q = np.asarray(robot_q, dtype=float).reshape(7)
+        elif grasp:
+            q = world.ik_to_handle(0.0)
+        else:
+            from .world import ARM_REST
+
+            q = ARM_REST.copy()
+        world.set_arm(q)
+        depth, seg = cam.render(world.pb)
+        mask = label_mask(world, seg)
+        return _noisy(depth, cam.intrinsics, noise, rng), cam.intrinsics, cam.T_cam2world, mask, q
+    finally:
+        world.close()
+
+
+def object_joints(
+    object_name: str | None, urdf: str | os.PathLike[str] | None = None, joint: str | None = None
+) -> list:
+    """The ground-truth joints (world frame, as in ground_truth.json) of an object, without
+    simulating a recording."""
+    world = make_world(object_name, urdf, joint)
+    try:
+        return world.ground_truth_joints()
+    finally:
+        world.close()

@@ -1,0 +1,189 @@
+"""Simulated recordings: contents, ground truth, determinism, force agreement, bad input."""
+
+import hashlib
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pybullet")
+
+from artimodel.cli.main import main
+from artimodel.errors import SimulationError
+from artimodel.geometry import joint_state_from_points
+from artimodel.io import load_recording
+from artimodel.sim import make_world, simulate_recording
+from artimodel.sim.teaching import make_plan, teach
+
+
+@pytest.fixture(scope="module")
+def car_door(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rec") / "car_door"
+    simulate_recording("car_door", out, frames=5, demos=1, seed=3, demo_duration_s=4.0)
+    return load_recording(out)
+
+
+def _digest(path: Path) -> dict[str, str]:
+    out = {}
+    for root, _, files in os.walk(path):
+        for f in files:
+            p = Path(root) / f
+            out[str(p.relative_to(path))] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+def test_recording_holds_frames_demos_masks_and_robot(car_door):
+    rec = car_door
+    assert rec.n_frames == 5 and len(rec.demos) == 1
+    assert rec.meta.robot["urdf"] == "kuka_iiwa/model.urdf"
+    assert len(rec.meta.robot["joint_names"]) == 7
+    assert rec.robot_positions.shape == (5, 7)
+    k = rec.timestamps * 30.0
+    assert np.all(np.abs(k - np.round(k)) < 0.031)  # on the 30 Hz grid (to the 1 ms step)
+    from artimodel.io.depth_png import read_depth_png
+
+    mask = read_depth_png(rec.path / "ground_truth" / "mask" / "000002.png")
+    labels = set(np.unique(mask).tolist())
+    assert {0, 1, 11} <= labels  # background, robot, door
+    gt = rec.ground_truth
+    assert gt.extra["object"] == "car_door"
+    assert gt.extra["handle_link"] == "door"
+    assert gt.extra["links"] == {"static": ["hinge_post"], "joint_0": ["door"]}
+    # frames spread over the opening: states increase to near the upper limit
+    fs = gt.frame_states[:, 0]
+    assert np.all(np.diff(fs) > 0)
+    assert fs[-1] > 0.8 * gt.joints[0].upper
+
+
+def test_ground_truth_joint_agrees_with_the_handle_trajectory(car_door):
+    gt = car_door.ground_truth
+    joint = gt.joints[0]
+    assert joint.type.value == "revolute"
+    assert abs(joint.axis[2]) == pytest.approx(np.cos(np.radians(3.0)), abs=1e-6)  # tilted hinge
+    assert joint.upper == pytest.approx(np.radians(65.0))
+    demo, truth = car_door.demos[0], gt.demos[0]
+    est = joint_state_from_points(joint, demo.position)
+    # the hand slides along the handle (a few mm), which barely changes the angle
+    assert np.max(np.abs(est - truth.state[:, 0])) < 2e-3
+    assert truth.state[:, 0].max() > 0.85 * joint.upper
+
+
+def test_frame_states_equal_pybullet_joint_states(car_door):
+    """Replaying the recorded arm pose of a frame, the handle sits where the frame's joint state
+    puts it (the arm holds the handle)."""
+    gt = car_door.ground_truth
+    world = make_world("car_door")
+    try:
+        for i in range(car_door.n_frames):
+            world.set_object_state(gt.frame_states[i])
+            world.set_arm(car_door.robot_positions[i])
+            assert np.linalg.norm(world.ee_world() - world.handle_world(0.0)) < 0.02
+            s, _ = world.object_state()
+            assert s[0] == pytest.approx(gt.frame_states[i, 0], abs=1e-9)
+    finally:
+        world.close()
+
+
+def test_demo_force_matches_the_required_force(car_door):
+    demo, truth = car_door.demos[0], car_door.ground_truth.demos[0]
+    v = np.gradient(truth.state[:, 0], truth.t)
+    moving = np.abs(v) > 0.05 * np.abs(v).max()
+    peak = np.linalg.norm(truth.required_force, axis=1).max()
+    err = np.linalg.norm(demo.force[moving] - truth.required_force[moving], axis=1)
+    assert peak > 5.0
+    assert np.sqrt(np.mean(err**2)) < 0.05 * peak
+
+
+def test_wrist_sensor_matches_the_constraint_force():
+    world = make_world("cabinet_door")
+    try:
+        lo, hi = world.state_limits()
+        plan = make_plan(lo, hi, lo.copy(), np.random.default_rng(0), [0.8], False, 4.0, 0.05)
+        world.set_object_state(plan.waypoints[0])
+        world.set_arm(world.ik_to_handle(plan.slide(0.0)))
+        world.grasp(plan.slide(0.0))
+        trace = teach(world, plan)
+    finally:
+        world.close()
+    err = np.linalg.norm(trace.force_sensor - trace.force_constraint, axis=1)
+    assert np.sqrt(np.mean(err**2)) < 0.2
+    assert np.abs(trace.force_constraint).max() > 1.0  # a real load
+
+
+def test_same_seed_gives_identical_files(tmp_path):
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    for out, seed in ((a, 7), (b, 7), (c, 8)):
+        simulate_recording("tap", out, frames=2, demos=1, seed=seed, demo_duration_s=1.5)
+    assert _digest(a) == _digest(b)
+    assert _digest(a) != _digest(c)
+
+
+def test_bad_input_exits_2_and_leaves_nothing(tmp_path, capsys):
+    out = tmp_path / "rec"
+    assert main(["simulate", "no_such_object", "--out", str(out)]) == 2
+    assert "expected one of" in capsys.readouterr().err
+    assert main(["simulate", "drawer", "--out", str(out), "--frames", "-3"]) == 2
+    assert "--frames N with N >= 0" in capsys.readouterr().err
+    assert main(["simulate", "drawer", "--out", str(tmp_path / "missing" / "rec")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    urdf = tmp_path / "one.urdf"
+    urdf.write_text(
+        '<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="revolute">'
+        '<parent link="a"/><child link="b"/><axis xyz="0 0 1"/><limit lower="0" upper="1"/>'
+        "</joint></robot>"
+    )
+    assert main(["simulate", "--urdf", str(urdf), "--joint", "nope", "--out", str(out)]) == 2
+    assert "no joint named 'nope'" in capsys.readouterr().err
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["one.urdf"]  # no temporary folders left
+
+
+def test_api_errors_are_simulation_errors(tmp_path):
+    with pytest.raises(SimulationError, match="integer >= 0"):
+        simulate_recording("drawer", tmp_path / "x", frames=-1)
+    with pytest.raises(SimulationError, match="noise one of"):
+        simulate_recording("drawer", tmp_path / "x", noise="loud")
+    with pytest.raises(SimulationError, match="initial state within"):
+        simulate_recording("drawer", tmp_path / "x", initial_state=2.0, frames=1, demos=0)
+
+
+def test_cli_preview_and_json(tmp_path, capsys):
+    out, png = tmp_path / "rec", tmp_path / "fig.png"
+    code = main(
+        [
+            "simulate",
+            "tap",
+            "--out",
+            str(out),
+            "--frames",
+            "2",
+            "--demos",
+            "0",
+            "--preview",
+            str(png),
+            "--json",
+            "--quiet",
+        ]
+    )
+    assert code == 0
+    import json
+
+    data = json.loads(capsys.readouterr().out)
+    assert data["frames"] == 2 and data["demos"] == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_render_frame_shows_the_object_at_the_given_state():
+    from artimodel.sim import render_frame
+
+    frames = [render_frame("cabinet_door", [s], seed=0, noise="none") for s in (0.2, 1.2)]
+    (d0, intr, T, m0, q0), (d1, _, T1, m1, _) = frames
+    assert d0.shape == (480, 640) and m0.shape == (480, 640) and q0.shape == (7,)
+    np.testing.assert_array_equal(T, T1)  # same camera for every state
+    assert {0, 1, 11} <= set(np.unique(m0).tolist())
+    assert (m0 == 11).sum() > 500
+    # the door moved: its pixels differ between the two states
+    assert ((m0 == 11) != (m1 == 11)).sum() > 500
+    with pytest.raises(SimulationError, match="joint state"):
+        render_frame("cabinet_door", [3.0])
