@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .errors import ArtimodelError
 from .progress import ProgressFn, report
 
 __all__ = ["DEMO_OBJECTS", "run_demo", "write_report_html"]
@@ -164,9 +165,15 @@ def run_demo(
             "notes": rep.notes,
         }
         others = {}
+        phone = None
         for name in DEMO_OBJECTS:
             report(progress, f"model {name}", 0.0)
-            o_rec, o_model, o_rep = _model_one(name, out, seed, other_frames, 3, store, progress)
+            try:
+                o_rec, o_model, o_rep = _model_one(name, out, seed, other_frames, 3, store, progress)
+            except ArtimodelError as exc:  # one object failing to model must not hide the rest
+                others[name] = {"error": f"{type(exc).__name__}: {exc}"}
+                report(progress, f"model {name} FAILED", 1.0)
+                continue
             o_count = o_rep.trace_analysis.count.n_joints if o_rep.trace_analysis is not None else None
             entry = {
                 "n_joints": o_model.n_joints,
@@ -213,13 +220,19 @@ def run_demo(
 
         # 3. figures
         report(progress, "figures", 0.0)
-        p_obs = phone[2].observations
-        k3 = max(range(len(p_obs)), key=lambda k: 0 if p_obs[k].skeleton is None else len(p_obs[k].points))
-        if p_obs[k3].skeleton_result is not None:
-            plot_skeleton_panels(p_obs[k3].skeleton_result, out / "fig3_phone_arm_skeletonization.png",
-                                 object_points=p_obs[k3].points, title="phone arm")
-        plot_joint_count(phone[2].traces, estimate_joint_count(phone[2].traces),
-                         path=out / "fig4_phone_arm_node_traces.png")
+        if phone is not None:
+            p_obs = phone[2].observations
+            k3 = max(
+                range(len(p_obs)),
+                key=lambda k: 0 if p_obs[k].skeleton is None else len(p_obs[k].points),
+            )
+            if p_obs[k3].skeleton_result is not None:
+                plot_skeleton_panels(
+                    p_obs[k3].skeleton_result, out / "fig3_phone_arm_skeletonization.png",
+                    object_points=p_obs[k3].points, title="phone arm",
+                )
+            plot_joint_count(phone[2].traces, estimate_joint_count(phone[2].traces),
+                             path=out / "fig4_phone_arm_node_traces.png")
         c_obs = rep.observations
         k5 = next(k for k, o in enumerate(c_obs) if o.skeleton is not None)
         plot_skeleton_panels(c_obs[k5].skeleton_result, out / "fig5_car_door_skeletonization.png",
