@@ -22,9 +22,13 @@ __all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atom
 def _check_parent(path: Path) -> None:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():
-        raise InputError(f"Cannot write {path}: its folder {parent} does not exist; create it first")
+        raise InputError(
+            f"Cannot write {path}: its folder {parent} does not exist; create it first"
+        )
     if not os.access(parent, os.W_OK):
-        raise InputError(f"Cannot write {path}: folder {parent} is not writable; choose another --out")
+        raise InputError(
+            f"Cannot write {path}: folder {parent} is not writable; choose another --out"
+        )
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:

@@ -2,15 +2,21 @@
 what a real robot's logger can write.
 
     recording/
-      meta.json               schema_version, object, camera (intrinsics + T_cam2world), rates, robot
+      meta.json               schema_version, object, camera (intrinsics, T_cam2world), rates, robot
       depth/000000.png        16-bit PNG, depth units (depth_scale per metre), 0 = no return
       depth/timestamps.csv    frame, t [s]
-      robot/joint_positions.csv   frame, q_0..q_{n-1} [rad] (optional: arm joint positions per frame)
-      demos/demo_000.csv      t, x, y, z, fx, fy, fz  (end-effector position [m], force on the object [N])
+      clouds/000000.pcd       instead of depth/: point clouds in the camera frame (PCD, float32),
+      clouds/timestamps.csv   organised (height x width as the intrinsics) or not; see points()
+      robot/joint_positions.csv   frame, q_0..q_{n-1} [rad] (optional: arm joint positions)
+      demos/demo_000.csv      t, x, y, z, fx, fy, fz  (end-effector position [m], force on the
+                              object [N], world frame)
       ground_truth.json       simulator only: joints and per-frame joint states
       ground_truth/demo_000.csv   t, state (or state_0..), req_fx, req_fy, req_fz
       ground_truth/mask/000000.png  simulator only: 16-bit labels per pixel, 0 = background (floor,
                               wall), 1 = robot, 10 = object base, 11 + k = object link of joint k
+
+Times are stored at 1 ns resolution (that of ROS time): :class:`RecordingWriter` rounds them with
+:func:`quantize_time`, so that a recording survives a ROS bag round trip bit for bit.
 
 A recording is written with :class:`RecordingWriter` into a temporary folder renamed into place on
 success, and read with :func:`load_recording`, which checks every part and names the file and the
@@ -21,6 +27,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -35,6 +42,7 @@ from ..types import SCHEMA_VERSION, Intrinsics, Joint
 from ..validation import check_transform
 from .atomic import atomic_directory, atomic_write_json, atomic_write_text
 from .depth_png import depth_from_units, depth_to_units, read_depth_png, write_depth_png
+from .pointcloud import read_pcd, write_pcd
 
 __all__ = [
     "Demonstration",
@@ -47,9 +55,18 @@ __all__ = [
     "read_csv_table",
     "write_csv_table",
     "load_meta",
+    "quantize_time",
 ]
 
 DEMO_COLUMNS = ("t", "x", "y", "z", "fx", "fy", "fz")
+
+
+def quantize_time(t: ArrayLike) -> NDArray[np.float64]:
+    """Round times [s] to whole nanoseconds (ROS time resolution); same shape as ``t``."""
+    arr = np.asarray(t, dtype=np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise InputError("Expected finite times, got NaN/Inf; remove the invalid samples first")
+    return np.round(arr * 1e9) / 1e9
 
 
 @dataclass(eq=False)
@@ -194,6 +211,11 @@ class RecordingMeta:
             intr = Intrinsics.from_dict(cam)
         except InputError as exc:
             raise RecordingError(f"Bad 'camera' in {source}: {exc}") from exc
+        except (TypeError, ValueError, OverflowError) as exc:  # e.g. fx = 1e400 as an integer
+            raise RecordingError(
+                f"Bad 'camera' in {source}: expected finite numbers, got "
+                f"{type(exc).__name__}: {exc}"
+            ) from exc
         if "T_cam2world" not in cam:
             raise RecordingError(f"Expected field 'camera.T_cam2world' (4x4) in {source}")
         try:
@@ -203,18 +225,32 @@ class RecordingMeta:
         rates = {}
         for key, default in (("frame_rate", 30.0), ("force_rate", 1000.0)):
             v = d.get(key, default)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not v > 0:
-                raise RecordingError(f"Expected a positive number for '{key}' in {source}, got {v!r}")
+            if not _is_positive_finite(v):
+                raise RecordingError(
+                    f"Expected a positive number for '{key}' in {source}, got {v!r}"
+                )
             rates[key] = float(v)
+        robot = d.get("robot") or {}
+        if not isinstance(robot, dict):
+            raise RecordingError(f"Expected 'robot' to be a JSON object in {source}, got {robot!r}")
         known = {"schema_version", "object", "camera", "frame_rate", "force_rate", "robot"}
         return cls(
             object=str(d.get("object", "unknown")),
             intrinsics=intr,
             T_cam2world=T,
-            robot=dict(d.get("robot") or {}),
+            robot=dict(robot),
             extra={k: v for k, v in d.items() if k not in known},
             **rates,
         )
+
+
+def _is_positive_finite(v: Any) -> bool:
+    if not isinstance(v, (int, float)) or isinstance(v, bool):
+        return False
+    try:
+        return math.isfinite(v) and v > 0
+    except OverflowError:  # an integer too large for a float
+        return False
 
 
 def write_csv_table(path: str | os.PathLike[str], columns: list[str], table: ArrayLike) -> Path:
@@ -301,12 +337,16 @@ def _state_columns(n_joints: int) -> list[str]:
 
 
 class Recording:
-    """A recording directory opened for reading. Depth frames load lazily, one at a time.
+    """A recording directory opened for reading. Frames load lazily, one at a time.
+
+    Frames are depth images (``depth/``) or point clouds (``clouds/``); ``depth(i)``,
+    ``depth_units(i)``, ``cloud(i)`` and ``points(i)`` work for both.
 
     Attributes
     ----------
     path : Path
     meta : RecordingMeta
+    frame_kind : {"depth", "cloud"}
     timestamps : ndarray, shape (n_frames,)
     robot_positions : ndarray, shape (n_frames, n_arm_joints) or None
     demos : list of Demonstration
@@ -322,18 +362,31 @@ class Recording:
             )
         self.meta = load_meta(self.path / "meta.json")
         depth_dir = self.path / "depth"
-        if (depth_dir / "timestamps.csv").exists():
-            _, ts = read_csv_table(depth_dir / "timestamps.csv", ["frame", "t"])
+        cloud_dir = self.path / "clouds"
+        has_depth = (depth_dir / "timestamps.csv").exists()
+        has_cloud = (cloud_dir / "timestamps.csv").exists()
+        if has_depth and has_cloud:
+            raise RecordingError(
+                f"Expected either depth/ or clouds/ frames in {self.path}, found both; "
+                "keep one of them"
+            )
+        #: "depth" (16-bit PNG frames) or "cloud" (PCD frames)
+        self.frame_kind = "cloud" if has_cloud else "depth"
+        frame_dir = cloud_dir if has_cloud else depth_dir
+        if has_depth or has_cloud:
+            _, ts = read_csv_table(frame_dir / "timestamps.csv", ["frame", "t"])
             if not np.array_equal(ts[:, 0], np.arange(len(ts))):
                 raise RecordingError(
-                    f"Expected frames 0..{len(ts) - 1} in order in {depth_dir / 'timestamps.csv'}"
+                    f"Expected frames 0..{len(ts) - 1} in order in {frame_dir / 'timestamps.csv'}"
                 )
             self.timestamps = ts[:, 1]
         else:
             self.timestamps = np.zeros(0)
         for i in range(len(self.timestamps)):
             if not self._frame_path(i).is_file():
-                raise RecordingError(f"Expected the depth frame {self._frame_path(i)}, it is missing")
+                raise RecordingError(
+                    f"Expected the frame file {self._frame_path(i)}, it is missing"
+                )
         robot_csv = self.path / "robot" / "joint_positions.csv"
         self.robot_positions = None
         if robot_csv.exists():
@@ -347,16 +400,45 @@ class Recording:
         self.demos = [
             Demonstration(t=tab[:, 0], position=tab[:, 1:4], force=tab[:, 4:7])
             for tab in (
-                read_csv_table(p, DEMO_COLUMNS)[1] for p in sorted((self.path / "demos").glob("*.csv"))
+                read_csv_table(p, DEMO_COLUMNS)[1]
+                for p in sorted((self.path / "demos").glob("*.csv"))
             )
         ]
-        for p, demo in zip(sorted((self.path / "demos").glob("*.csv")), self.demos):
+        for p, demo in zip(sorted((self.path / "demos").glob("*.csv")), self.demos, strict=True):
             if demo.n_samples and np.any(np.diff(demo.t) <= 0):
                 raise RecordingError(f"Expected strictly increasing times in column 't' of {p}")
         self.ground_truth = self._load_ground_truth()
 
     def _frame_path(self, i: int) -> Path:
+        if self.frame_kind == "cloud":
+            return self.path / "clouds" / f"{i:06d}.pcd"
         return self.path / "depth" / f"{i:06d}.png"
+
+    def _check_index(self, i: int) -> int:
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)):
+            raise InputError(f"Expected an integer frame index, got {i!r}")
+        if not 0 <= i < self.n_frames:
+            raise InputError(f"Expected a frame index in [0, {self.n_frames}), got {i}")
+        return int(i)
+
+    def cloud(self, i: int) -> NDArray[np.float64]:
+        """Points of frame ``i`` in the camera frame, shape (n_points, 3); an organised cloud
+        (or a depth frame) has one row per pixel, row-major, NaN where there is no return.
+
+        For depth recordings the cloud is back-projected from the depth image.
+        """
+        i = self._check_index(i)
+        intr = self.intrinsics
+        if self.frame_kind == "depth":
+            from ..geometry import points_from_depth
+
+            depth = self.depth(i)
+            pts = np.full((intr.height * intr.width, 3), np.nan)
+            valid, pix = points_from_depth(depth, intr)
+            pts[pix[:, 0] * intr.width + pix[:, 1]] = valid
+            return pts
+        pc = read_pcd(self._frame_path(i))
+        return pc.points
 
     @property
     def n_frames(self) -> int:
@@ -368,32 +450,59 @@ class Recording:
 
     def depth_units(self, i: int) -> NDArray[np.uint16]:
         """Raw depth units of frame ``i``, shape (height, width), uint16."""
-        if not 0 <= i < self.n_frames:
-            raise InputError(f"Expected a frame index in [0, {self.n_frames}), got {i}")
-        units = read_depth_png(self._frame_path(i))
+        i = self._check_index(i)
         intr = self.intrinsics
-        if units.shape != (intr.height, intr.width):
-            raise RecordingError(
-                f"Expected {intr.height} x {intr.width} px in {self._frame_path(i)} (from meta.json), "
-                f"got {units.shape[0]} x {units.shape[1]}"
-            )
-        return units
+        if self.frame_kind == "cloud":
+            return depth_to_units(self._cloud_depth(i), intr.depth_scale)
+        return read_depth_png(self._frame_path(i), (intr.height, intr.width))
+
+    def _cloud_depth(self, i: int) -> NDArray[np.float64]:
+        """Depth image [m] of cloud frame ``i``: the z of an organised cloud of the camera's
+        size, else the cloud projected with the intrinsics (nearest point wins)."""
+        from ..geometry import depth_from_points
+
+        intr = self.intrinsics
+        pc = read_pcd(self._frame_path(i))
+        if (pc.height, pc.width) == (intr.height, intr.width):
+            z = pc.points[:, 2].reshape(intr.height, intr.width).copy()
+            z[~np.isfinite(z) | (z <= 0)] = 0.0
+            return z
+        return depth_from_points(pc.valid_points(), intr)
 
     def depth(self, i: int) -> NDArray[np.float64]:
-        """Metric depth of frame ``i``, shape (height, width) [m], 0 = no return."""
+        """Metric depth of frame ``i``, shape (height, width) [m], 0 = no return.
+
+        For a cloud recording: the z of an organised cloud (exact), or the cloud projected
+        through the intrinsics."""
+        if self.frame_kind == "cloud":
+            return self._cloud_depth(self._check_index(i))
         return depth_from_units(self.depth_units(i), self.intrinsics.depth_scale)
 
     def points(self, i: int) -> NDArray[np.float64]:
-        """Points of frame ``i`` in the world frame, shape (n_points, 3) (valid depth pixels)."""
-        from ..geometry import points_from_depth
+        """Points of frame ``i`` in the world frame, shape (n_points, 3): the valid depth pixels
+        (row-major), or the finite points of the frame's cloud."""
+        from ..geometry import points_from_depth, transform_points
 
+        if self.frame_kind == "cloud":
+            pc = read_pcd(self._frame_path(self._check_index(i)))
+            return transform_points(pc.valid_points(), self.meta.T_cam2world)
         pts, _ = points_from_depth(self.depth(i), self.intrinsics, self.meta.T_cam2world)
         return pts
 
     def mask(self, i: int) -> NDArray[np.uint16] | None:
         """Simulator label mask of frame ``i``, shape (height, width), or None (see module doc)."""
+        i = self._check_index(i)
         p = self.path / "ground_truth" / "mask" / f"{i:06d}.png"
-        return read_depth_png(p) if p.exists() else None
+        if not p.exists():
+            return None
+        intr = self.intrinsics
+        m = read_depth_png(p, (intr.height, intr.width))
+        if m.shape != (intr.height, intr.width):
+            raise RecordingError(
+                f"Expected a {intr.height} x {intr.width} px mask in {p} (from meta.json), got "
+                f"{m.shape[0]} x {m.shape[1]}"
+            )
+        return m
 
     def iter_depth(self) -> Iterator[NDArray[np.float64]]:
         for i in range(self.n_frames):
@@ -404,13 +513,24 @@ class Recording:
         if not gt_path.exists():
             return None
         d = _read_json(gt_path)
+        if not isinstance(d, dict):
+            raise RecordingError(f"Expected a JSON object in {gt_path}, got {type(d).__name__}")
         try:
             joints = [Joint.from_dict(j) for j in d["joints"]]
-            states = np.asarray(d.get("frame_states", []), dtype=np.float64)
-        except (KeyError, TypeError) as exc:
-            raise RecordingError(f"Expected 'joints' and 'frame_states' in {gt_path}: {exc}") from exc
         except InputError as exc:
             raise RecordingError(f"Bad joint in {gt_path}: {exc}") from exc
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise RecordingError(
+                f"Expected a list of joints in 'joints' of {gt_path}: {exc}"
+            ) from exc
+        try:
+            states = np.asarray(d.get("frame_states", []), dtype=np.float64)
+            states = states.reshape(-1, max(len(joints), 1))
+        except (TypeError, ValueError) as exc:
+            raise RecordingError(
+                f"Expected 'frame_states' in {gt_path} as one row of {len(joints)} numbers per "
+                f"frame: {exc}"
+            ) from exc
         demos = []
         cols = ["t", *_state_columns(len(joints)), "req_fx", "req_fy", "req_fz"]
         for p in sorted((self.path / "ground_truth").glob("demo_*.csv")):
@@ -445,6 +565,7 @@ class RecordingWriter:
         self._robot: list[NDArray[np.float64]] = []
         self._n_demos = 0
         self._gt: dict[str, Any] | None = None
+        self._kind: str | None = None  # "depth" or "cloud", set by the first frame
 
     def __enter__(self) -> RecordingWriter:
         self._ctx = atomic_directory(self.path)
@@ -473,13 +594,16 @@ class RecordingWriter:
         """Add depth frame number len(frames), shape (height, width) [m] (or uint16 units), with
         the arm's joint positions and, for simulated recordings, the label mask (see module doc)."""
         assert self._dir is not None, "use RecordingWriter as a context manager"
+        self._set_kind("depth")
         d = np.asarray(depth_m)
         intr = self.meta.intrinsics
         if d.shape != (intr.height, intr.width):
-            raise InputError(f"Expected a depth frame of {intr.height} x {intr.width}, got {d.shape}")
+            raise InputError(
+                f"Expected a depth frame of {intr.height} x {intr.width}, got {d.shape}"
+            )
         units = d if d.dtype == np.uint16 else depth_to_units(d, intr.depth_scale)
         write_depth_png(self._dir / "depth" / f"{len(self._times):06d}.png", units)
-        self._times.append(float(t))
+        self._times.append(float(quantize_time(t)))
         if robot_positions is not None:
             self._robot.append(np.asarray(robot_positions, dtype=np.float64).reshape(-1))
         if mask is not None:
@@ -490,11 +614,86 @@ class RecordingWriter:
                 raise InputError(f"Expected a mask of shape {d.shape}, got {m.shape}")
             write_depth_png(mask_dir / f"{len(self._times) - 1:06d}.png", m.astype(np.uint16))
 
+    def _set_kind(self, kind: str) -> None:
+        if self._kind not in (None, kind):
+            raise InputError(
+                f"Expected only {self._kind} frames in one recording, got a {kind} frame; "
+                "a recording holds depth images or point clouds, not both"
+            )
+        self._kind = kind
+
+    def add_cloud(
+        self,
+        points_cam: ArrayLike,
+        t: float,
+        robot_positions: ArrayLike | None = None,
+        organized: bool = False,
+    ) -> None:
+        """Add point-cloud frame number len(frames) (clouds/NNNNNN.pcd, float32, binary).
+
+        Parameters
+        ----------
+        points_cam : array-like, shape (n_points, 3)
+            Points in the camera frame [m]; NaN rows mark pixels without a return.
+        t : float
+            Time [s].
+        robot_positions : array-like, shape (n_arm_joints,), optional
+        organized : bool
+            The cloud has one point per pixel (n_points = height * width of the intrinsics,
+            row-major); it is stored organised so that ``Recording.depth`` is exact.
+        """
+        assert self._dir is not None, "use RecordingWriter as a context manager"
+        self._set_kind("cloud")
+        pts = np.asarray(points_cam, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise InputError(f"Expected a cloud with shape (n_points, 3), got shape {pts.shape}")
+        intr = self.meta.intrinsics
+        width, height = len(pts), 1
+        if organized:
+            if len(pts) != intr.width * intr.height:
+                raise InputError(
+                    f"Expected an organised cloud of {intr.height} x {intr.width} points (from the "
+                    f"intrinsics), got {len(pts)} points"
+                )
+            width, height = intr.width, intr.height
+        cloud_dir = self._dir / "clouds"
+        cloud_dir.mkdir(exist_ok=True)
+        # binary, not binary_compressed: 30x faster to read and write (pure-Python LZF)
+        write_pcd(
+            cloud_dir / f"{len(self._times):06d}.pcd",
+            pts,
+            data="binary",
+            width=width,
+            height=height,
+        )
+        self._times.append(float(quantize_time(t)))
+        if robot_positions is not None:
+            self._robot.append(np.asarray(robot_positions, dtype=np.float64).reshape(-1))
+
+    def set_robot_positions(self, positions: ArrayLike) -> None:
+        """Set the arm's joint positions of every frame at once, shape (n_frames, n_arm_joints)
+        (replacing those given to add_frame / add_cloud); checked against the frame count when
+        the recording is finished."""
+        q = np.asarray(positions, dtype=np.float64)
+        if q.ndim != 2:
+            raise InputError(
+                f"Expected robot positions with shape (n_frames, n_joints), got {q.shape}"
+            )
+        self._robot = list(q)
+
     def add_demo(self, demo: Demonstration, truth: DemoTruth | None = None) -> None:
         """Add demonstration number n_demos (and its ground truth, for simulated recordings)."""
         assert self._dir is not None, "use RecordingWriter as a context manager"
         name = f"demo_{self._n_demos:03d}.csv"
-        write_csv_table(self._dir / "demos" / name, list(DEMO_COLUMNS), demo.as_table())
+        table = demo.as_table()
+        table[:, 0] = quantize_time(table[:, 0])
+        if np.any(np.diff(table[:, 0]) <= 0):
+            raise InputError(
+                f"Expected strictly increasing demonstration times (at 1 ns resolution) for {name}"
+            )
+        if not np.all(np.isfinite(table)):
+            raise InputError(f"Expected finite positions and forces for {name}, got NaN/Inf")
+        write_csv_table(self._dir / "demos" / name, list(DEMO_COLUMNS), table)
         if truth is not None:
             (self._dir / "ground_truth").mkdir(exist_ok=True)
             n_j = truth.state.shape[1]
@@ -502,7 +701,7 @@ class RecordingWriter:
             write_csv_table(
                 self._dir / "ground_truth" / name,
                 cols,
-                np.column_stack([truth.t, truth.state, truth.required_force]),
+                np.column_stack([quantize_time(truth.t), truth.state, truth.required_force]),
             )
         self._n_demos += 1
 
@@ -520,8 +719,17 @@ class RecordingWriter:
     def _finish(self) -> None:
         assert self._dir is not None
         atomic_write_json(self._dir / "meta.json", self.meta.to_dict())
+        frame_dir = "depth"
+        if self._kind == "cloud":
+            frame_dir = "clouds"
+            (self._dir / "depth").rmdir()
+        if self._robot and len(self._robot) != len(self._times):
+            raise InputError(
+                f"Expected robot positions with every frame or with none, got {len(self._robot)} "
+                f"for {len(self._times)} frames"
+            )
         write_csv_table(
-            self._dir / "depth" / "timestamps.csv",
+            self._dir / frame_dir / "timestamps.csv",
             ["frame", "t"],
             np.column_stack([np.arange(len(self._times)), self._times]),
         )
