@@ -43,10 +43,43 @@ def _require(d: dict[str, Any], key: str, where: str) -> Any:
     return d[key]
 
 
+def _model_format_errors(where: str):
+    """Decorate a ``from_dict``: a field of the wrong JSON type (TypeError, KeyError, ...) becomes
+    a :class:`ModelFormatError` naming ``where``; InputErrors keep their message."""
+
+    def deco(fn):
+        import functools
+
+        @functools.wraps(fn)
+        def wrapper(cls, d, *args, **kwargs):
+            try:
+                return fn(cls, d, *args, **kwargs)
+            except ModelFormatError:
+                raise
+            except InputError as exc:
+                raise ModelFormatError(f"Invalid {where}: {exc}") from exc
+            except (TypeError, ValueError, KeyError, AttributeError, IndexError, OverflowError) as exc:
+                raise ModelFormatError(
+                    f"Invalid {where}: a field has the wrong type or shape ({type(exc).__name__}: "
+                    f"{exc}); see docs/formats.md for the layout"
+                ) from exc
+
+        return wrapper
+
+    return deco
+
+
 def _array_eq(a: NDArray | None, b: NDArray | None) -> bool:
     if a is None or b is None:
         return a is None and b is None
     return a.shape == b.shape and bool(np.array_equal(a, b))
+
+
+def _finite(v: float) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an int too large for a float
+        return False
 
 
 @dataclass(frozen=True)
@@ -78,11 +111,11 @@ class Intrinsics:
                 raise InputError(f"Expected camera {name} to be a positive integer, got {v!r}")
         for name in ("fx", "fy", "depth_scale"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            if not isinstance(v, (int, float)) or not _finite(v) or v <= 0:
                 raise InputError(f"Expected camera {name} to be a positive number, got {v!r}")
         for name in ("cx", "cy"):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
+            if not isinstance(v, (int, float)) or not _finite(v):
                 raise InputError(f"Expected camera {name} to be a finite number, got {v!r}")
 
     @property
@@ -102,6 +135,7 @@ class Intrinsics:
         }
 
     @classmethod
+    @_model_format_errors("camera intrinsics")
     def from_dict(cls, d: dict[str, Any]) -> Intrinsics:
         where = "camera intrinsics"
         return cls(
@@ -221,6 +255,7 @@ class Joint:
         return d
 
     @classmethod
+    @_model_format_errors("joint")
     def from_dict(cls, d: dict[str, Any]) -> Joint:
         where = "joint"
         joint = cls(
@@ -320,6 +355,7 @@ class Skeleton:
         }
 
     @classmethod
+    @_model_format_errors("skeleton")
     def from_dict(cls, d: dict[str, Any]) -> Skeleton:
         where = "skeleton"
         return cls(
@@ -419,6 +455,7 @@ class ArticulatedModel:
         }
 
     @classmethod
+    @_model_format_errors("model")
     def from_dict(cls, d: dict[str, Any]) -> ArticulatedModel:
         where = "model"
         version = _require(d, "schema_version", where)
@@ -443,7 +480,9 @@ class ArticulatedModel:
                 skeleton=None if skel is None else Skeleton.from_dict(skel),
                 joints=[Joint.from_dict(j) for j in _require(d, "joints", where)],
                 force_policy=policy,
-                reference_points=None if not ref else np.asarray(ref["points"], float).reshape(-1, 3),
+                reference_points=None
+                if not ref
+                else np.asarray(ref["points"], float).reshape(-1, 3),
                 reference_link=None if not ref else ref.get("link"),
                 reference_state=None if state is None else np.asarray(state, float),
                 provenance=dict(d.get("provenance", {})),
@@ -460,5 +499,7 @@ def as_joint_states(x: ArrayLike, n_joints: int) -> NDArray[np.float64]:
     if arr.ndim == 1 and n_joints == 1:
         arr = arr[:, None]
     if arr.ndim != 2 or arr.shape[1] != n_joints:
-        raise InputError(f"Expected joint states with shape (n_samples, {n_joints}), got {arr.shape}")
+        raise InputError(
+            f"Expected joint states with shape (n_samples, {n_joints}), got {arr.shape}"
+        )
     return arr

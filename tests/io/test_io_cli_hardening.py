@@ -153,12 +153,6 @@ def test_export_urdf_bad_model_json(tmp_path, capsys, make, pattern):
 @pytest.mark.skipif(
     not has_command("export-urdf"), reason="artimodel export-urdf is not written yet"
 )
-@pytest.mark.xfail(
-    strict=False,
-    reason="cli/export_urdf.load_model_json calls ArticulatedModel.from_dict, which lets a "
-    "TypeError/AttributeError escape for a field of the wrong JSON type (exit 1); fix: use "
-    "artimodel.io.read_model_json (reported in issue 6)",
-)
 @pytest.mark.parametrize("field", ["reference", "provenance", "name"])
 def test_export_urdf_model_field_of_wrong_type(tmp_path, capsys, field):
     path = _model_json(tmp_path, **{field: [[1, 2, 3]]})

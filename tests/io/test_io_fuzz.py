@@ -246,13 +246,6 @@ def test_unknown_schema_version_is_named(tmp_path):
         read_model_json(tmp_path / "nan.json")
 
 
-@pytest.mark.xfail(
-    strict=False,
-    raises=(TypeError, ValueError, KeyError, AttributeError),
-    reason="ArticulatedModel.from_dict (types.py) and ForcePolicy.from_dict (haptics/policy.py) "
-    "let TypeError/ValueError/KeyError/AttributeError escape on fields of the wrong JSON type; "
-    "reported in issue 6 (io.model_from_dict wraps them meanwhile)",
-)
 @settings(max_examples=200, deadline=None, suppress_health_check=list(HealthCheck),
           report_multiple_bugs=False, phases=[Phase.generate], database=None)  # fmt: skip
 @given(mutated_json(MODEL))

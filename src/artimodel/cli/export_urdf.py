@@ -9,15 +9,14 @@ stored model. ``--json`` prints ``{"out", "model", "joints": [{"name", "type", "
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from ..errors import InputError, ModelFormatError
-from ..types import ArticulatedModel
+from ..errors import InputError
+from ..io import read_model_json
 from ..urdf_export import BASE_LINK, export_urdf, urdf_names
 from .common import Output
 
-__all__ = ["register", "run", "load_model_json"]
+__all__ = ["register", "run"]
 
 
 def register(subparsers, parents) -> argparse.ArgumentParser:
@@ -45,18 +44,6 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
     return p
 
 
-def load_model_json(path: str | Path) -> ArticulatedModel:
-    """Read a ``model.json`` into an :class:`ArticulatedModel` (InputError subclasses on error)."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"Expected a model.json file, got {str(path)!r} (no such file)")
-    try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ModelFormatError(f"Cannot read the model {p}: {exc}; is it a model.json?") from exc
-    return ArticulatedModel.from_dict(d)
-
-
 def run(args: argparse.Namespace) -> Output:
     if args.store:
         from ..store import ModelStore
@@ -64,7 +51,7 @@ def run(args: argparse.Namespace) -> Output:
         with ModelStore(args.store, create=False) as store:
             model = store.get(args.model)
     else:
-        model = load_model_json(args.model)
+        model = read_model_json(args.model)
     out = Path(args.out)
     if out.is_dir():
         raise InputError(f"Expected --out to name a file, got the folder {out}")

@@ -39,13 +39,19 @@ class Frame:
 def add_frame_arguments(p: argparse.ArgumentParser, depth_flag: str | None = None) -> None:
     """Add DEPTH_PNG (positional, or ``depth_flag``), --meta, --robot-state, --no-robot-filter."""
     if depth_flag:
-        p.add_argument(depth_flag, dest="depth", required=True, metavar="DEPTH_PNG",
-                       help="16-bit depth PNG of the current frame")
+        p.add_argument(
+            depth_flag,
+            dest="depth",
+            required=True,
+            metavar="DEPTH_PNG",
+            help="16-bit depth PNG of the current frame",
+        )
     else:
         p.add_argument("depth", metavar="DEPTH_PNG", help="16-bit depth PNG")
     p.add_argument("--meta", required=True, metavar="META_JSON", help="meta.json with the camera")
     p.add_argument(
-        "--robot-state", metavar="Q0,Q1,...",
+        "--robot-state",
+        metavar="Q0,Q1,...",
         help="arm joint positions [rad] for the self-filter (default: from the recording, if the "
         "PNG lies in one)",
     )

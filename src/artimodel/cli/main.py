@@ -36,6 +36,7 @@ COMMANDS = [
     "store",
     "evaluate",
     "import-bag",
+    "import-depth",
     "demo",
 ]
 

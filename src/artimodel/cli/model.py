@@ -16,7 +16,9 @@ NAME = "model"
 
 def register(subparsers, parents) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
-        NAME, parents=parents, help="build an articulated-object model from a recording",
+        NAME,
+        parents=parents,
+        help="build an articulated-object model from a recording",
         description="Recording -> skeleton per frame -> joints (count, type, axis, limits) -> force "
         "policy per phase (DTW + GMM/GMR) -> model.json (and optionally the store).",
     )
@@ -24,8 +26,12 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="MODEL_JSON", help="model file to write")
     p.add_argument("--store", metavar="DB", help="also put the model into this store")
     p.add_argument("--name", help="model name (default: the recording's object)")
-    p.add_argument("--method", choices=("bic", "paper"), default="bic",
-                   help="joint characterisation (default: bic)")
+    p.add_argument(
+        "--method",
+        choices=("bic", "paper"),
+        default="bic",
+        help="joint characterisation (default: bic)",
+    )
     p.add_argument("--max-frames", type=positive_int, help="use at most N frames, evenly spread")
     return p
 
@@ -62,9 +68,13 @@ def run(args) -> Output:
         open_store(args.store).close()  # fail early on a bad store, before minutes of work
     out_dir = Path(args.out).resolve().parent
     if not out_dir.is_dir():
-        raise InputError(f"Cannot write {args.out}: folder {out_dir} does not exist; create it first")
+        raise InputError(
+            f"Cannot write {args.out}: folder {out_dir} does not exist; create it first"
+        )
     model, report = build_model(
-        rec, name=args.name, params=BuildParams(joint_method=args.method, max_frames=args.max_frames),
+        rec,
+        name=args.name,
+        params=BuildParams(joint_method=args.method, max_frames=args.max_frames),
         progress=StderrProgress(enabled=not args.quiet),
     )
     atomic_write_json(args.out, model.to_dict())
@@ -81,14 +91,20 @@ def run(args) -> Output:
         "out": str(args.out),
         "store": args.store,
         "joints": [j.to_dict() for j in model.joints],
-        "skeleton": None if model.skeleton is None else {
-            "n_lines": len(model.skeleton.lines), "n_roots": model.skeleton.n_roots,
-            "n_links": model.skeleton.n_links, "plane_like": model.skeleton.plane_like,
+        "skeleton": None
+        if model.skeleton is None
+        else {
+            "n_lines": len(model.skeleton.lines),
+            "n_roots": model.skeleton.n_roots,
+            "n_links": model.skeleton.n_links,
+            "plane_like": model.skeleton.plane_like,
         },
         "force_policy": model.force_policy is not None,
         "n_frames": int(len(report.frame_indices)),
         "n_demos": len(rec.demos),
-        "joint_count": None if report.trace_analysis is None else int(report.trace_analysis.count.n_joints),
+        "joint_count": None
+        if report.trace_analysis is None
+        else int(report.trace_analysis.count.n_joints),
         "timings_s": report.timings,
         "notes": report.notes,
     }

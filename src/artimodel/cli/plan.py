@@ -16,7 +16,9 @@ NAME = "plan"
 
 def register(subparsers, parents) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
-        NAME, parents=parents, help="force profile of a task from the object's current state",
+        NAME,
+        parents=parents,
+        help="force profile of a task from the object's current state",
         description="Estimate the current joint state of a stored model's object from one depth "
         "frame, then generalise its force policy to the goal (paper Fig. 8). The profile CSV has "
         "columns state, phase (+1 open, -1 close), fx, fy, fz and the upper triangle of the force "

@@ -14,12 +14,16 @@ NAME = "recognize"
 
 def register(subparsers, parents) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
-        NAME, parents=parents, help="recognise the object in a depth frame and estimate its state",
+        NAME,
+        parents=parents,
+        help="recognise the object in a depth frame and estimate its state",
         description="Depth frame -> skeleton -> descriptor scored against every stored model -> the "
         "best model's joint state from the frame (1-D/n-D fit of its reference cloud).",
     )
     add_frame_arguments(p)
-    p.add_argument("--store", required=True, metavar="DB", help="model store (path or sqlite:///path)")
+    p.add_argument(
+        "--store", required=True, metavar="DB", help="model store (path or sqlite:///path)"
+    )
     return p
 
 
@@ -50,11 +54,17 @@ def recognize_frame(store, points, robot=None) -> dict:
         "ranking": [{"name": n, "score": s} for n, s in ranking],
         "state": None if state is None else [float(x) for x in state],
         "units": [j.unit for j in model.joints],
-        "state_deg": None if state is None else [
+        "state_deg": None
+        if state is None
+        else [
             math.degrees(float(x)) if j.unit == "rad" else None for x, j in zip(state, model.joints)
         ],
-        "skeleton": {"n_lines": len(obs.skeleton.lines), "n_roots": obs.skeleton.n_roots,
-                     "n_links": obs.skeleton.n_links, "plane_like": obs.skeleton.plane_like},
+        "skeleton": {
+            "n_lines": len(obs.skeleton.lines),
+            "n_roots": obs.skeleton.n_roots,
+            "n_links": obs.skeleton.n_links,
+            "plane_like": obs.skeleton.plane_like,
+        },
     }
 
 
@@ -70,6 +80,10 @@ def run(args) -> Output:
     lines = [f"recognised {data['name']!r} (score {data['score']:.3f})"]
     if data["state"] is not None:
         for x, u, deg in zip(data["state"], data["units"], data["state_deg"]):
-            lines.append(f"  joint state {x:.4f} {u}" + (f" ({deg:.2f} deg)" if deg is not None else ""))
-    lines.append("  ranking: " + ", ".join(f"{r['name']} {r['score']:.3f}" for r in data["ranking"]))
+            lines.append(
+                f"  joint state {x:.4f} {u}" + (f" ({deg:.2f} deg)" if deg is not None else "")
+            )
+    lines.append(
+        "  ranking: " + ", ".join(f"{r['name']} {r['score']:.3f}" for r in data["ranking"])
+    )
     return Output(data, "\n".join(lines))

@@ -58,7 +58,10 @@ def read_model_json(path: str | os.PathLike[str]) -> ArticulatedModel:
     """Read a model file written by ``artimodel model`` (or :func:`write_model_json`)."""
     path = Path(path)
     if not path.is_file():
-        raise ModelFormatError(f"Expected a model file at {path}; it does not exist or is a folder")
+        raise ModelFormatError(
+            f"Expected a model.json file, got {str(path)!r} (no such file, or a folder); write one "
+            "with `artimodel model`"
+        )
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
