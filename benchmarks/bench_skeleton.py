@@ -1,0 +1,291 @@
+"""Speed of the vision pipeline (paper section 2.1) on one core.
+
+    .venv/bin/python benchmarks/bench_skeleton.py [--repeats 7] [--quick]
+
+Prints, for object clouds of 5k, 20k and 50k points (a synthetic L of 2 cm tubes and the 1.0 x
+0.9 m door plate, Kinect noise), the median time of each stage of ``extract_skeleton``, then the
+whole frame from depth PNG to topology (read PNG, back-projection, voxel grid, robot self-filter,
+RANSAC planes, clustering, skeleton) on a synthetic scene and, when PyBullet is installed, on a
+simulated car_door / phone_arm frame with the arm in view. Times are medians of ``--repeats`` runs;
+"cpu" is process time (what one core spends: robust to other load on the machine), "wall" the
+elapsed time. The anchor is numpy sorting 1e6 floats, measured in the same run, so runs on
+different machines compare as ratios. If pc-skeletor is importable its time on the same 5k cloud is
+printed with the ratio.
+"""
+
+from __future__ import annotations
+
+import os
+
+# one core: set before numpy loads its BLAS (multi-threaded BLAS on 3x3 products is far slower
+# under load, see the report of issue 3)
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from artimodel.io import depth_from_units, depth_to_units, read_depth_png, write_depth_png  # noqa: E402
+from artimodel.vision import extract_skeleton, object_cloud_from_depth  # noqa: E402
+from artimodel.vision import synthetic as sy  # noqa: E402
+
+
+def _median_times(fn, repeats: int) -> tuple[float, float, object]:
+    fn()  # warm-up
+    cpu, wall, out = [], [], None
+    for _ in range(repeats):
+        c0, w0 = time.process_time(), time.perf_counter()
+        out = fn()
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return float(np.median(cpu)), float(np.median(wall)), out
+
+
+def _anchor(repeats: int) -> float:
+    x = np.random.default_rng(0).random(1_000_000)
+    cpu, _, _ = _median_times(lambda: np.sort(x), repeats)
+    return cpu
+
+
+def _object_cloud(kind: str, n: int, seed: int = 0) -> np.ndarray:
+    """n object points: render at a resolution that gives at least n, then draw n at random."""
+    rng = np.random.default_rng(seed)
+    if kind == "L":
+        shape, cam = sy.l_shape(0.5, 0.4), sy.look_at([0.3, -1.3, 1.2], [0.0, 0.0, 0.55])
+    else:
+        shape, cam = sy.door_plate(), sy.look_at([0.4, -1.8, 1.3], [0.0, 0.0, 0.75])
+    base = sy.kinect_intrinsics()
+    for f in (1.0, 1.5, 2.0, 3.0, 4.0):
+        intr = sy.Intrinsics(
+            int(base.width * f),
+            int(base.height * f),
+            base.fx * f,
+            base.fy * f,
+            base.cx * f,
+            base.cy * f,
+        )
+        pts, _ = sy.synthetic_cloud(shape, cam, intr, rng)
+        if len(pts) >= n:
+            return pts[rng.choice(len(pts), n, replace=False)]
+    return pts
+
+
+def _stage_table(kind: str, sizes, repeats: int, anchor: float) -> None:
+    print(f"\nextract_skeleton on a synthetic {kind} (median of {repeats}), ms")
+    stages = [
+        "field.scale",
+        "field.working_cloud",
+        "field.neighbours_normals",
+        "field.cutting_planes",
+        "field.smoothing",
+        "clusters_skeletal_points",
+        "lines",
+        "topology",
+    ]
+    short = ["scale", "work", "nbrs+nrm", "cut", "smooth", "clus+skel", "lines", "topo"]
+    print(
+        f"{'points':>7} {'n_work':>6} "
+        + " ".join(f"{s:>9}" for s in short)
+        + f" {'total cpu':>9} {'wall':>7} {'x anchor':>8}  result"
+    )
+    for n in sizes:
+        pts = _object_cloud(kind, n)
+        runs = []
+        for _ in range(repeats):
+            c0 = time.process_time()
+            res = extract_skeleton(pts)
+            runs.append((time.process_time() - c0, res.timings))
+        cpu = float(np.median([r[0] for r in runs]))
+        wall = float(np.median([r[1]["total"] for r in runs]))
+        med = {s: float(np.median([r[1].get(s, 0.0) for r in runs])) for s in stages}
+        sk = res.skeleton
+        print(
+            f"{len(pts):>7} {len(res.field.points):>6} "
+            + " ".join(f"{1e3 * med[s]:>9.1f}" for s in stages)
+            + f" {1e3 * cpu:>9.1f} {1e3 * wall:>7.1f} {cpu / anchor:>8.2f}  "
+            f"{len(sk.lines)} lines {sk.n_roots} roots {sk.n_links} links"
+        )
+    return pts
+
+
+def _frame_rows(repeats: int, anchor: float) -> None:
+    print(f"\nwhole frame, depth PNG -> topology (median of {repeats}), ms")
+    print(
+        f"{'frame':<28} {'n_obj':>6} {'read+pts':>9} {'segment':>8} {'skeleton':>9} "
+        f"{'total cpu':>9} {'wall':>7} {'x anchor':>8}  result"
+    )
+    frames = []
+    with tempfile.TemporaryDirectory() as tmp:
+        intr = sy.kinect_intrinsics()
+        cam = sy.look_at([0.3, -1.4, 1.3], [0.0, 0.0, 0.5])
+        bg = sy.floor_and_wall(floor_z=0.0, wall_y=1.0, half=2.0, spacing=0.004)
+        _, depth = sy.synthetic_cloud(
+            sy.l_shape(elbow=(0.0, 0.0, 0.6)), cam, intr, np.random.default_rng(1), background=bg
+        )
+        png = Path(tmp) / "synthetic.png"
+        write_depth_png(png, depth_to_units(depth))
+        frames.append(("synthetic L + floor + wall", png, intr, cam, None))
+        try:
+            from artimodel.sim import render_frame
+            from artimodel.vision import RobotPose
+
+            for name, states in (("car_door", [0.3]), ("phone_arm", [0.3, 0.3])):
+                d, intr_s, T, _, q = render_frame(name, states, seed=1)
+                p = Path(tmp) / f"{name}.png"
+                write_depth_png(p, depth_to_units(d))
+                robot = RobotPose.from_meta({"urdf": "kuka_iiwa/model.urdf"}, q)
+                frames.append((f"sim {name} (arm filtered)", p, intr_s, T, robot))
+        except Exception as exc:  # noqa: BLE001 - the simulator is optional here
+            print(f"  (simulated frames skipped: {type(exc).__name__}: {exc})")
+        for label, p, intr_f, T, robot in frames:
+
+            def read(p=p, intr_f=intr_f):
+                return depth_from_units(read_depth_png(p), intr_f.depth_scale)
+
+            def seg(depth_m, intr_f=intr_f, T=T, robot=robot):
+                return object_cloud_from_depth(depth_m, intr_f, T, robot=robot)
+
+            c_read, _, depth_m = _median_times(read, repeats)
+            c_seg, _, cloud = _median_times(lambda d=depth_m: seg(d), repeats)
+            c_sk, _, res = _median_times(
+                lambda c=cloud, T=T: extract_skeleton(
+                    c.points, base_normal=c.base_normal, view_point=np.asarray(T)[:3, 3]
+                ),
+                repeats,
+            )
+            c_all, w_all, _ = _median_times(lambda: extract_skeleton(seg(read()).points), repeats)
+            sk = res.skeleton
+            print(
+                f"{label:<28} {len(cloud.points):>6} {1e3 * c_read:>9.1f} {1e3 * c_seg:>8.1f} "
+                f"{1e3 * c_sk:>9.1f} {1e3 * c_all:>9.1f} {1e3 * w_all:>7.1f} "
+                f"{c_all / anchor:>8.2f}  {len(sk.lines)} lines {sk.n_roots} roots "
+                f"{sk.n_links} links"
+            )
+
+
+def _accuracy(seeds: int) -> None:
+    """Accuracy figures of issue 3 (median over seeded synthetic frames)."""
+    from artimodel.geometry import rotation_about_axis
+    from artimodel.vision import FieldParams, compute_vector_field
+
+    cam = sy.look_at([0.3, -1.3, 1.2], [0.0, 0.0, 0.55])
+    cam_door = sy.look_at([0.4, -1.8, 1.3], [0.0, 0.0, 0.75])
+    tube = sy.tube(0.6, 0.02, center=(0.0, 0.0, 0.55), direction=(1.0, 0.3, 0.2))
+    axis = (tube.axes[0][1] - tube.axes[0][0]) / np.linalg.norm(tube.axes[0][1] - tube.axes[0][0])
+
+    def err(field, a):
+        return float(np.median(np.degrees(np.arccos(np.clip(np.abs(field @ a), 0, 1)))))
+
+    print(f"\naccuracy (median over {seeds} noise seeds; Kinect noise; degrees / mm)")
+    variants = [
+        ("cutting plane, tangent candidates (default)", FieldParams()),
+        ("cutting plane, T_c=90 normals on the sphere", FieldParams(candidates="sphere")),
+        ("cutting plane, vector (eq. 2) smoothing", FieldParams(smoothing="vector")),
+        ("ROSA (least-represented normal direction)", FieldParams(method="rosa")),
+        ("trap: ball of 0.6 r (~30 nearest points)", FieldParams(ball_factor=0.6)),
+    ]
+    clouds = [sy.synthetic_cloud(tube, cam, rng=np.random.default_rng(s))[0] for s in range(seeds)]
+    doors = [
+        sy.synthetic_cloud(sy.door_plate(), cam_door, rng=np.random.default_rng(s))[0]
+        for s in range(seeds)
+    ]
+    print(
+        f"{'field on a 2 cm tube / 1.0 x 0.9 m door':<46} {'tube raw':>8} {'tube sm':>8} "
+        f"{'door sm':>8}"
+    )
+    for label, fp in variants:
+        raw, sm, door = [], [], []
+        for pts, dpts in zip(clouds, doors, strict=True):
+            vf = compute_vector_field(pts, fp)
+            raw.append(err(vf.directions, axis))
+            sm.append(err(vf.smoothed, axis))
+            door.append(err(compute_vector_field(dpts, fp).smoothed, np.array([1.0, 0.0, 0.0])))
+        print(f"{label:<46} {np.median(raw):>8.1f} {np.median(sm):>8.1f} {np.median(door):>8.1f}")
+    print(
+        f"{'topology (synthetic)':<28} {'ok/frames':>9} {'link err':>9} {'root err':>9} "
+        f"{'rigid':>7}"
+    )
+    for name, shape, want in (
+        ("L of two tubes", sy.l_shape(), (2, 2, 1)),
+        ("T of two tubes", sy.t_shape(), (2, 3, 1)),
+        ("door plate + window", sy.door_plate(), (1, 2, 0)),
+    ):
+        c = cam_door if "door" in name else cam
+        ok, le, re, rig = 0, [], [], []
+        R = rotation_about_axis([0.3, -0.5, 0.8], 0.7)
+        t = np.array([0.4, -0.2, 0.3])
+        for s in range(seeds):
+            pts = sy.synthetic_cloud(shape, c, rng=np.random.default_rng(10 + s))[0]
+            sk = extract_skeleton(pts, view_point=c[:3, 3]).skeleton
+            got = (len(sk.lines), sk.n_roots, sk.n_links)
+            ok += got == want
+            for p, k in zip(sk.nodes, sk.node_kinds, strict=True):
+                gt = shape.links if k == "link" else shape.roots
+                if len(gt):
+                    (le if k == "link" else re).append(np.min(np.linalg.norm(gt - p, axis=1)))
+            moved = extract_skeleton(pts @ R.T + t).skeleton
+            base = extract_skeleton(pts).skeleton
+            if len(moved.nodes) == len(base.nodes):
+                exp = base.nodes @ R.T + t
+                rig.append(max(np.min(np.linalg.norm(moved.nodes - e, axis=1)) for e in exp))
+        f = lambda v: f"{1e3 * np.median(v):.1f}" if len(v) else "-"  # noqa: E731
+        print(f"{name:<28} {ok:>4}/{seeds:<4} {f(le):>9} {f(re):>9} {f(rig):>7}")
+    print(
+        "  (root errors of the door are to the plate's mid-plane ends: the nodes lie on the "
+        "visible face, 2 cm in front; window doors centre lower, see the tests)"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--quick", action="store_true", help="5k points only, 3 repeats")
+    ap.add_argument(
+        "--accuracy",
+        type=int,
+        default=0,
+        metavar="SEEDS",
+        help="also print the accuracy figures over SEEDS noise seeds",
+    )
+    args = ap.parse_args()
+    repeats = 3 if args.quick else args.repeats
+    anchor = _anchor(repeats)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"anchor: numpy sort of 1e6 floats = {1e3 * anchor:.1f} ms cpu; load average {load:.1f} "
+        f"on {os.cpu_count()} cores; BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}"
+    )
+    sizes = [5000] if args.quick else [5000, 20000, 50000]
+    pts5k = _stage_table("L", sizes, repeats, anchor)
+    _stage_table("door", sizes, repeats, anchor)
+    _frame_rows(repeats, anchor)
+    try:
+        import pc_skeletor  # noqa: F401
+    except ImportError:
+        print(
+            "\npc-skeletor: not importable (pip install pc-skeletor to compare); issue 3 "
+            "measured 5.5 s for 5k points"
+        )
+    else:  # pragma: no cover - optional comparison
+        from pc_skeletor import LBC
+
+        pts = _object_cloud("L", 5000)
+        import open3d as o3d
+
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+        t0 = time.process_time()
+        LBC(point_cloud=pcd).extract_skeleton()
+        t_pc = time.process_time() - t0
+        c5, _, _ = _median_times(lambda: extract_skeleton(pts), repeats)
+        print(f"\npc-skeletor LBC on the same 5k cloud: {t_pc:.2f} s cpu, ratio {t_pc / c5:.0f}x")
+    del pts5k
+    if args.accuracy:
+        _accuracy(args.accuracy)
+
+
+if __name__ == "__main__":
+    main()

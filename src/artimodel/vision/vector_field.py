@@ -1,0 +1,913 @@
+"""Vector field of local rotational symmetry (paper 2.1.1) and its Gaussian smoothing (eq. 2).
+
+For each point x_i the field direction v_i is the normal of the *cutting plane* through x_i that
+cuts the fewest neighbouring object points within ``d_c`` (a tube is cut by its thinnest
+cross-section: the plane perpendicular to its axis; a plate by its shortest chord: the field runs
+along its long medial axis).
+
+Two facts make this work on Kinect data (issue 3's "known trap"):
+
+- The neighbourhood is a ball of a few *radii* (``ball_factor`` x the local radius), not the k
+  nearest points: a 30-point patch of a 2 cm tube is flat and every cut through it looks alike.
+- Candidate normals are drawn in the local tangent plane (the axis of a tube and the medial axis of
+  a plate lie there), so T_c = 18 candidates plus a refinement resolve the direction to ~1 degree.
+  The paper's literal variant (T_c normals uniform on the sphere) is ``candidates="sphere"``.
+
+Everything is scaled by one length found in the cloud: the tube radius for pipe-like objects
+(least-squares meeting point of the surface normals, as ROSA), half the short side for plate-like
+ones (all normals parallel). Plates use the whole plate as the neighbourhood, counted exactly with
+a sort per candidate direction.
+
+``method="rosa"`` is the alternative estimator (Tagliasacchi et al. 2009): the least-represented
+direction of the neighbours' surface normals. It is fast and exact on tubes but undefined on a
+plate (all normals are parallel), which is why the paper's cutting plane exists.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from ..errors import InputError, VisionError
+from ..validation import check_points
+from ._threads import single_blas_thread
+
+__all__ = [
+    "FieldParams",
+    "VectorField",
+    "ObjectScale",
+    "Neighbours",
+    "estimate_normals",
+    "estimate_scale",
+    "working_cloud",
+    "cutting_plane_field",
+    "rosa_field",
+    "smooth_field",
+    "compute_vector_field",
+]
+
+METHODS = ("cutting_plane", "rosa")
+CANDIDATES = ("tangent", "sphere")
+
+
+@dataclass(frozen=True)
+class FieldParams:
+    """Parameters of the vector field, as multiples of the object's scale r (tube radius, or half
+    the short side of a plate) unless they end in ``_m``.
+
+    Attributes
+    ----------
+    method : {"cutting_plane", "rosa"}
+        Paper's min-inlier cutting plane, or ROSA's least-represented normal direction.
+    candidates : {"tangent", "sphere"}
+        Where candidate normals come from (tangent plane, or T_c uniform on the sphere).
+    n_candidates : int
+        T_c: candidate normals per point ("tangent": a grid over 180 degrees, every candidate
+        counted exactly at O(1) cost each; "sphere": random unit vectors, brute force).
+    n_refine : int
+        Half-width in grid bins of the triangular smoothing of the count before its minimum is
+        taken (and refined by a parabola); "tangent" only.
+    ball_factor : float
+        Neighbourhood ball radius / r (pipes). 3 covers a cross-section and a length of 6 r
+        (the 30 nearest points of a 2 cm tube, about 0.6 r, give a flat patch and ~45 degree
+        errors: the known trap).
+    cut_distance_factor : float
+        d_c / r: inlier distance to the cutting plane (pipes).
+    plate_cut_fraction : float
+        d_c / r for plates.
+    sigma_factor : float
+        Gaussian sigma of eq. (2) / r for pipes (the paper's sigma = 1 is in its own units).
+    plate_sigma_factor : float
+        sigma / r for plates: 2 r (0.9 m on a car door, close to the paper's sigma = 1 read in
+        metres) makes the field follow the plate's long medial axis instead of the corner
+        branches of its medial axis, where the shortest chord is diagonal.
+    smooth_radius_factor : float
+        d_s / sigma: smoothing neighbourhood.
+    spacing_factor : float
+        Working-cloud voxel / r (pipes): 0.55 r puts ~100 points in the ball of 3 r.
+    seed_spacing_factor : float
+        Voxel of the seeds / r (pipes): the field is evaluated on this coarser subset of the
+        working cloud (half the cost; ~50 seeds per smoothing ball still).
+    plate_spacing_fraction : float
+        Working-cloud voxel / r for plates.
+    max_points : int
+        Cap on the working cloud (the voxel grows until it fits): the real-time budget.
+    max_neighbours : int
+        Cap on the points per ball.
+    normal_neighbours : int
+        k of the PCA surface normals.
+    smoothing : {"tensor", "vector"}
+        Eq. (2) on orientation tensors (default) or on sign-aligned vectors (as printed).
+    radius_m : float or None
+        Force the scale r [m] instead of estimating it.
+    plane_like : bool or None
+        Force the object class (None: decide from the normals).
+    random_state : int
+    """
+
+    method: str = "cutting_plane"
+    candidates: str = "tangent"
+    n_candidates: int = 90
+    n_refine: int = 3
+    ball_factor: float = 3.0
+    cut_distance_factor: float = 0.3
+    plate_cut_fraction: float = 0.06
+    sigma_factor: float = 1.5
+    plate_sigma_factor: float = 2.0
+    smooth_radius_factor: float = 2.0
+    spacing_factor: float = 0.55
+    seed_spacing_factor: float = 0.65
+    plate_spacing_fraction: float = 0.1
+    max_points: int = 1500
+    max_neighbours: int = 112
+    normal_neighbours: int = 12
+    smoothing: str = "tensor"
+    radius_m: float | None = None
+    plane_like: bool | None = None
+    random_state: int = 0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise InputError(f"Expected field method in {METHODS}, got {self.method!r}")
+        if self.smoothing not in ("tensor", "vector"):
+            raise InputError(f"Expected smoothing 'tensor' or 'vector', got {self.smoothing!r}")
+        if self.candidates not in CANDIDATES:
+            raise InputError(f"Expected candidates in {CANDIDATES}, got {self.candidates!r}")
+        for name in (
+            "ball_factor",
+            "cut_distance_factor",
+            "plate_cut_fraction",
+            "sigma_factor",
+            "plate_sigma_factor",
+            "smooth_radius_factor",
+            "spacing_factor",
+            "plate_spacing_fraction",
+        ):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v > 0):
+                raise InputError(f"Expected a positive {name}, got {v!r}")
+        if self.n_candidates < 2 or self.max_points < 10 or self.max_neighbours < 8:
+            raise InputError(
+                "Expected n_candidates >= 2, max_points >= 10 and max_neighbours >= 8, got "
+                f"{self.n_candidates}, {self.max_points}, {self.max_neighbours}"
+            )
+        if self.radius_m is not None and not self.radius_m > 0:
+            raise InputError(f"Expected a positive radius_m [m] or None, got {self.radius_m!r}")
+
+
+@dataclass
+class ObjectScale:
+    """The length that sets every neighbourhood, and the object class.
+
+    Attributes
+    ----------
+    radius_m : float
+        Tube radius (pipes) or half the short side (plates) [m].
+    plane_like : bool
+    plane_fraction : float
+        Fraction of normals within 20 degrees of the cloud's smallest principal axis.
+    frame : ndarray, shape (3, 3)
+        Principal axes of the cloud as rows, largest spread first.
+    extent : ndarray, shape (3,)
+        Ranges (0.5 to 99.5 percentile) along the principal axes [m], largest first.
+    """
+
+    radius_m: float
+    plane_like: bool
+    plane_fraction: float
+    frame: NDArray[np.float64]
+    extent: NDArray[np.float64]
+
+
+@dataclass(eq=False)
+class VectorField:
+    """Vector field over the working cloud.
+
+    Attributes
+    ----------
+    points : ndarray, shape (n_points, 3)
+        Seeds where the field is evaluated (voxel-grid subsample of the object) [m].
+    normals : ndarray, shape (n_points, 3)
+        PCA surface normals.
+    directions : ndarray, shape (n_points, 3)
+        Raw field v_i (cutting-plane normals), unit.
+    smoothed : ndarray, shape (n_points, 3)
+        Field after eq. (2), unit, sign fixed by the base-plane convention.
+    coherence : ndarray, shape (n_points,)
+        |sum w v| / sum w of the smoothing (1: all neighbours agree; ~0.6 at an elbow).
+    scale : ObjectScale
+    spacing_m : float
+        Voxel of the seeds [m].
+    ball_m, cut_m, sigma_m, smooth_m : float
+        Neighbourhood radius, d_c, sigma and d_s actually used [m].
+    neighbours : Neighbours or None
+        Ball neighbourhoods of the seeds in the support cloud (pipes).
+    support : ndarray, shape (n_support, 3)
+        The working cloud the cutting planes count and the skeletal points average [m].
+    support_spacing_m : float
+    timings : dict of str to float
+        Seconds per step.
+    """
+
+    points: NDArray[np.float64]
+    normals: NDArray[np.float64]
+    directions: NDArray[np.float64]
+    smoothed: NDArray[np.float64]
+    coherence: NDArray[np.float64]
+    scale: ObjectScale
+    spacing_m: float
+    ball_m: float
+    cut_m: float
+    sigma_m: float
+    smooth_m: float
+    neighbours: Neighbours | None = None
+    support: NDArray[np.float64] | None = None
+    support_spacing_m: float = 0.0
+    timings: dict = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def estimate_normals(points: NDArray[np.float64], tree: cKDTree, k: int) -> NDArray[np.float64]:
+    """PCA surface normals from the k nearest neighbours, shape (n_points, 3) (sign arbitrary)."""
+    k = min(k, len(points))
+    _, idx = tree.query(points, k=k, workers=1)
+    nb = points[idx]
+    nb = nb - nb.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nb, nb)
+    _, vec = np.linalg.eigh(cov)
+    return vec[:, :, 0]
+
+
+def _principal(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    c = points - points.mean(axis=0)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    proj = c @ vt.T
+    # robust ranges (0.5 - 99.5 %): one flying pixel must not make a plate look thick
+    lo, hi = np.percentile(proj, [0.5, 99.5], axis=0)
+    return vt, hi - lo
+
+
+def estimate_scale(points: NDArray[np.float64], params: FieldParams | None = None) -> ObjectScale:
+    """The object's scale r and class from a cloud.
+
+    r is the half-width of the object's cross-section, found as a fixed point of a multi-scale
+    PCA: in a ball of radius rho around a point, the second principal variance lambda_2 of a tube
+    seen from one side saturates at r^2 / 3 once rho exceeds ~2 r (the camera samples the visible
+    half-tube uniformly across its projected width 2 r), while on a surface patch smaller than the
+    object it keeps growing (sqrt(3 lambda_2) ~ 0.87 rho). Iterating rho <- 3 median(sqrt(3
+    lambda_2)) therefore converges to 3 r for a tube of radius r and to the half short side of a
+    plate. This uses no surface normals, so depth noise and the Kinect's disparity steps (several
+    mm at 1.5 m) barely bias it.
+
+    Plate-like when at least 25 % of the PCA normals lie within 20 degrees of the cloud's smallest
+    principal axis, the cloud is thin (third extent <= 25 % of the second) and r is at least 20 %
+    of the second extent (an L of tubes in a plane is thin too, but narrow).
+
+    Parameters
+    ----------
+    points : ndarray, shape (n_points, 3)
+
+    Returns
+    -------
+    ObjectScale
+    """
+    params = params or FieldParams()
+    frame, extent = _principal(points)
+    n = len(points)
+    rng = np.random.default_rng(params.random_state)
+    sub = points if n <= 400 else points[rng.choice(n, 400, replace=False)]
+    normals = estimate_normals(sub, cKDTree(sub), params.normal_neighbours)
+    plane_fraction = float(np.mean(np.abs(normals @ frame[2]) >= np.cos(np.radians(20.0))))
+    thin = extent[2] <= 0.25 * max(extent[1], 1e-9)
+    r = (
+        float(params.radius_m)
+        if params.radius_m is not None
+        else _multiscale_radius(points, extent, rng)
+    )
+    # a plate's cross-section spans the object (r ~ half the second extent); an L or T of tubes
+    # lying in a plane is thin as well but its r is a small fraction of its extent
+    wide = r >= 0.2 * max(extent[1], 1e-9)
+    plane_like = (
+        params.plane_like
+        if params.plane_like is not None
+        else bool(plane_fraction >= 0.25 and thin and wide)
+    )
+    if not (np.isfinite(r) and r > 0):
+        raise VisionError(
+            f"Cannot find the object's scale: the cloud of {n} points has principal extents "
+            f"{np.round(extent, 4).tolist()} m; it may be a single point or a line of points"
+        )
+    return ObjectScale(r, plane_like, plane_fraction, frame, extent)
+
+
+def _multiscale_radius(
+    points: NDArray[np.float64],
+    extent: NDArray[np.float64],
+    rng,
+    n_seeds: int = 48,
+    n_sub: int = 1000,
+    k_max: int = 100,
+) -> float:
+    """Fixed point of rho <- 3 median sqrt(3 lambda_2(rho)) (see :func:`estimate_scale`).
+
+    Runs on a uniform random subsample of ``n_sub`` points (depth pixels are uniform in the image,
+    so this keeps the sampling the statistic relies on)."""
+    n = len(points)
+    sub = points if n <= n_sub else points[rng.choice(n, n_sub, replace=False)]
+    seeds = sub[rng.choice(len(sub), min(n_seeds, len(sub)), replace=False)]
+    tree = cKDTree(sub)
+    diag = float(np.linalg.norm(extent))
+    nn, _ = tree.query(seeds, k=2, workers=1)
+    rho = max(6.0 * float(np.median(nn[:, 1])), diag / 500.0, 1e-4)
+    k = min(k_max, len(sub))
+    r = rho
+    for _ in range(20):
+        dist, idx = tree.query(seeds, k=k, distance_upper_bound=rho, workers=1)
+        valid = np.isfinite(dist)
+        cnt = valid.sum(axis=1)
+        if np.mean(cnt >= k) > 0.1 and len(sub) > k + 10:
+            # balls saturated: thin the cloud at random (keeps the statistic) and redo this rho
+            sub = sub[rng.choice(len(sub), len(sub) // 3, replace=False)]
+            tree = cKDTree(sub)
+            continue
+        ok = cnt >= 6
+        if not ok.any():
+            break
+        w = valid[ok].astype(float)
+        q = sub[np.where(valid[ok], idx[ok], 0)]
+        mean = np.einsum("nk,nki->ni", w, q) / cnt[ok, None]
+        q = (q - mean[:, None]) * w[..., None]
+        cov = np.einsum("nki,nkj->nij", q, q) / cnt[ok, None, None]
+        lam = np.linalg.eigvalsh(cov)
+        r_new = float(np.median(np.sqrt(3.0 * np.clip(lam[:, 1], 0, None))))
+        rho_new = 3.0 * r_new
+        if abs(rho_new - rho) <= 0.03 * rho:
+            return r_new
+        r = r_new
+        if rho >= diag:
+            break
+        rho = min(rho_new, diag)
+    return r
+
+
+def working_cloud(
+    points: NDArray[np.float64], spacing_m: float, max_points: int
+) -> tuple[NDArray[np.float64], float]:
+    """Voxel-grid subsample at ``spacing_m``, coarsened until it holds at most ``max_points``.
+
+    The grid is laid in the cloud's principal frame with a voxel corner at the centroid, so it
+    moves with the object: a rigid motion of the input moves the subsample rigidly (an
+    axis-aligned grid puts a plate aligned with it in one voxel layer and a tilted one in three).
+
+    Returns
+    -------
+    cloud : ndarray, shape (n_points, 3)
+        Voxel centroids (of the input points), world frame.
+    spacing_m : float
+        The voxel actually used.
+    """
+    h = float(spacing_m)
+    if len(points) > 8 * max_points:
+        # thin at random first (cheap); the voxel grid then evens the density out
+        rng = np.random.default_rng(0)
+        points = points[rng.choice(len(points), 8 * max_points, replace=False)]
+    c = points.mean(axis=0)
+    sub = points[:: max(1, len(points) // 2000)] - c
+    _, _, vt = np.linalg.svd(sub, full_matrices=False)
+    q = (points - c) @ vt.T
+    w = points
+    for _ in range(20):
+        keys3 = np.floor(q / h).astype(np.int64)
+        keys3 -= keys3.min(axis=0)
+        dims = keys3.max(axis=0) + 1
+        key = (keys3[:, 0] * dims[1] + keys3[:, 1]) * dims[2] + keys3[:, 2]
+        _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        if len(counts) <= max_points:
+            inverse = inverse.reshape(-1)
+            w = (
+                np.column_stack(
+                    [
+                        np.bincount(inverse, weights=points[:, k], minlength=len(counts))
+                        for k in range(3)
+                    ]
+                )
+                / counts[:, None]
+            )
+            return w, h
+        h *= max(1.1, (len(counts) / max_points) ** 0.5 * 0.98)
+    return w, h
+
+
+def _tangent_basis(normals: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    ref = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    t1 = np.cross(normals, ref)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    return t1, np.cross(normals, t1)
+
+
+@dataclass(eq=False)
+class Neighbours:
+    """Ball neighbourhoods of every working point, from one KD-tree query, shared by the normals,
+    the cutting planes, the smoothing and the skeletal points.
+
+    Attributes
+    ----------
+    idx : ndarray, shape (n_seeds, k), int
+        Indices into the support cloud, sorted by distance (0 where invalid).
+    dist : ndarray, shape (n_points, k)
+        Distances (inf where invalid).
+    valid : ndarray, shape (n_points, k), bool
+    offsets : ndarray, shape (n_points, k, 3)
+        x_j - x_i.
+    radius_m : float
+    """
+
+    idx: NDArray[np.int64]
+    dist: NDArray[np.float64]
+    valid: NDArray[np.bool_]
+    offsets: NDArray[np.float64]
+    radius_m: float
+
+    @classmethod
+    def query(
+        cls,
+        tree: cKDTree,
+        points: NDArray[np.float64],
+        radius: float,
+        k: int,
+        seeds: NDArray[np.float64] | None = None,
+    ) -> Neighbours:
+        """Neighbours in ``points`` (indexed by ``tree``) of every seed (default: every point)."""
+        seeds = points if seeds is None else seeds
+        k = min(k, len(points))
+        dist, idx = tree.query(seeds, k=k, distance_upper_bound=radius, workers=1)
+        valid = np.isfinite(dist)
+        idx = np.where(valid, idx, 0)
+        return cls(idx, dist, valid, points[idx] - seeds[:, None, :], float(radius))
+
+    def normals(self, k: int) -> NDArray[np.float64]:
+        """PCA normals from the k nearest (valid) neighbours, shape (n_points, 3)."""
+        k = min(k, self.idx.shape[1])
+        D = self.offsets[:, :k]
+        w = self.valid[:, :k].astype(np.float64)[..., None]
+        cnt = np.maximum(w.sum(axis=1), 1.0)
+        D = (D - (D * w).sum(axis=1, keepdims=True) / cnt[:, None]) * w
+        _, vec = np.linalg.eigh(np.matmul(D.transpose(0, 2, 1), D))
+        return vec[:, :, 0]
+
+
+def _project(D: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(n, k, 3) . (n, 3) -> (n, k) with a batched matmul (faster than einsum here)."""
+    return np.matmul(D, v[:, :, None])[..., 0]
+
+
+def cutting_plane_field(
+    points: NDArray[np.float64],
+    normals: NDArray[np.float64],
+    scale: ObjectScale,
+    params: FieldParams,
+    tree: cKDTree | None = None,
+    nb: Neighbours | None = None,
+) -> tuple[NDArray[np.float64], float, float]:
+    """Min-inlier cutting plane normal at every point (paper section 2.1.1).
+
+    Parameters
+    ----------
+    points, normals : ndarray, shape (n_points, 3)
+    scale : ObjectScale
+    params : FieldParams
+
+    Returns
+    -------
+    directions : ndarray, shape (n_points, 3)
+    ball_m, cut_m : float
+        Neighbourhood radius and d_c used [m].
+    """
+    r = scale.radius_m
+    rng = np.random.default_rng(params.random_state)
+    if scale.plane_like:
+        return _plate_field(points, scale, params, rng)
+    R = params.ball_factor * r
+    d_c = params.cut_distance_factor * r
+    if nb is None:
+        nb = Neighbours.query(tree or cKDTree(points), points, R, params.max_neighbours)
+    D, valid = nb.offsets, nb.valid
+    if params.candidates == "sphere":
+        T = params.n_candidates
+        v = rng.normal(size=(T, 3))
+        v /= np.linalg.norm(v, axis=1, keepdims=True)
+        cnt = ((np.abs(D @ v.T) <= d_c) & valid[..., None]).sum(axis=1)  # (n, T)
+        return v[np.argmin(cnt, axis=1)], R, d_c
+    t1, t2 = _tangent_basis(normals)
+    a = _project(D, t1)
+    b = _project(D, t2)
+    count = _interval_counts(a, b, valid, d_c, params.n_candidates)
+    th = _argmin_circular(count, params.n_refine)
+    v = np.cos(th)[:, None] * t1 + np.sin(th)[:, None] * t2
+    return v, R, d_c
+
+
+def _interval_counts(a, b, valid, d_c: float, n_bins: int) -> NDArray[np.float64]:
+    """Exact inlier counts of the cutting planes through each point for normals
+    v(theta) = cos(theta) t1 + sin(theta) t2, theta on a grid of ``n_bins`` over [0, pi).
+
+    Neighbour j at tangent coordinates (a_j, b_j) = rho_j (cos phi_j, sin phi_j) is within d_c of
+    the plane iff |rho_j cos(theta - phi_j)| <= d_c, i.e. theta lies within asin(d_c / rho_j) of
+    phi_j + pi/2 (mod pi): one interval per neighbour, accumulated with a difference array, so the
+    cost is O(n k + n n_bins) instead of O(n k n_bins).
+
+    Returns
+    -------
+    count : ndarray, shape (n_points, n_bins)
+    """
+    n, k = a.shape
+    T = int(n_bins)
+    step = np.pi / T
+    rho = np.hypot(a, b)
+    centre = np.mod(np.arctan2(b, a) + np.pi / 2, np.pi)
+    half = np.arcsin(np.clip(d_c / np.maximum(rho, 1e-12), 0.0, 1.0))
+    full = valid & (half >= np.pi / 2 - 1e-9)  # within d_c of every plane through the point
+    part = valid & ~full
+    # bin b covers [b step, (b + 1) step); it counts the neighbour when its centre theta_b =
+    # (b + 0.5) step lies in [centre - half, centre + half]
+    lo = np.ceil((centre - half) / step - 0.5).astype(np.int64)
+    hi = np.floor((centre + half) / step - 0.5).astype(np.int64)
+    ok = part & (hi >= lo)
+    rows = np.broadcast_to(np.arange(n)[:, None], (n, k))[ok]
+    lo, hi = lo[ok], hi[ok]
+    wrap = (lo < 0) | (hi >= T)
+    lo_m, hi_m = np.mod(lo, T), np.mod(hi, T)
+    width = T + 1
+    diff = np.bincount(rows * width + lo_m, minlength=n * width).astype(np.float64)
+    diff -= np.bincount(rows * width + hi_m + 1, minlength=n * width)
+    diff = diff.reshape(n, width)
+    base = full.sum(axis=1).astype(np.float64) + np.bincount(rows[wrap], minlength=n)
+    count = np.cumsum(diff[:, :T], axis=1) + base[:, None]
+    return count
+
+
+def _argmin_circular(count: NDArray[np.float64], smooth_bins: int) -> NDArray[np.float64]:
+    """Angle [rad] of the minimum of each row of a count over [0, pi) (circular), after a
+    triangular smoothing of half-width ``smooth_bins`` bins, refined by a parabola."""
+    n, T = count.shape
+    step = np.pi / T
+    f = count
+    if smooth_bins > 0:
+        w = np.concatenate([np.arange(1, smooth_bins + 2), np.arange(smooth_bins, 0, -1)]).astype(
+            float
+        )
+        w /= w.sum()
+        pad = np.concatenate(
+            [count[:, -smooth_bins - 1 :], count, count[:, : smooth_bins + 1]], axis=1
+        )
+        f = np.zeros_like(count)
+        for i, wi in enumerate(w):
+            f += wi * pad[:, i : i + T]
+    j = np.argmin(f, axis=1)
+    rows = np.arange(n)
+    fm, f0, fp = f[rows, (j - 1) % T], f[rows, j], f[rows, (j + 1) % T]
+    den = fm - 2 * f0 + fp
+    delta = np.where(den > 1e-12, 0.5 * (fm - fp) / np.where(den > 1e-12, den, 1.0), 0.0)
+    return (j + 0.5 + np.clip(delta, -0.5, 0.5)) * step
+
+
+def _plate_field(
+    points, scale: ObjectScale, params: FieldParams, rng
+) -> tuple[NDArray[np.float64], float, float]:
+    """Plates: the neighbourhood is the whole plate; counts are exact (one sort per candidate).
+
+    Returns the per-point cutting-plane normals through each x_i (the paper's literal field: on a
+    rectangle it follows the medial axis, corner branches included).
+    """
+    r = scale.radius_m
+    d_c = params.plate_cut_fraction * r
+    v = _plate_candidates(scale, params, rng, 36)  # 5 degree steps: this field is only shown
+    s = points @ v.T  # (n, T)
+    cnt = np.empty_like(s)
+    for t in range(len(v)):
+        srt = np.sort(s[:, t])
+        cnt[:, t] = np.searchsorted(srt, s[:, t] + d_c, "right") - np.searchsorted(
+            srt, s[:, t] - d_c, "left"
+        )
+    return v[np.argmin(cnt, axis=1)], float("inf"), d_c
+
+
+def _plate_candidates(
+    scale: ObjectScale, params: FieldParams, rng, n: int | None = None
+) -> NDArray[np.float64]:
+    T = n or max(params.n_candidates, 36)
+    if params.candidates == "sphere":
+        v = rng.normal(size=(T, 3))
+        return v / np.linalg.norm(v, axis=1, keepdims=True)
+    th = (np.arange(T) + 0.5) * np.pi / T
+    return np.cos(th)[:, None] * scale.frame[0] + np.sin(th)[:, None] * scale.frame[1]
+
+
+def plate_axis(
+    points: NDArray[np.float64], scale: ObjectScale, params: FieldParams
+) -> NDArray[np.float64]:
+    """A plate's field direction: the normal of the min-inlier cutting plane through the plate's
+    centre, the neighbourhood being the whole plate (the thinnest cross-section through the
+    medial point: the plate's long medial axis).
+
+    Through the centre the short chord wins by the plate's aspect ratio (0.9 vs 1.0 m on a car
+    door) and a window only shortens the short chord further; through a point near a corner the
+    paper's per-point cut picks a diagonal (the corner branches of the medial axis), so the
+    per-point field is not used to place a plate's line.
+
+    Returns
+    -------
+    axis : ndarray, shape (3,)
+    """
+    # the band must hold several voxel rows or the count aliases with the voxel grid
+    nn, _ = cKDTree(points).query(points[:: max(1, len(points) // 200)], k=2, workers=1)
+    d_c = max(params.plate_cut_fraction * scale.radius_m, 2.5 * float(np.median(nn[:, 1])))
+    rng = np.random.default_rng(params.random_state)
+    v = _plate_candidates(scale, params, rng)
+    c = points.mean(axis=0)
+    if params.candidates == "sphere":
+        cnt = (np.abs((points - c) @ v.T) <= d_c).sum(axis=0)
+        return v[int(np.argmin(cnt))]
+    # soft (Epanechnikov) count: the minimum is flat (the chord grows as 1 / cos of the tilt),
+    # so the centre of a least-squares parabola over +-20 degrees locates it
+    dist = ((points - c) @ v.T) / d_c
+    cnt = np.clip(1.0 - dist * dist, 0.0, None).sum(axis=0)
+    T = len(v)
+    step = np.pi / T
+    j = int(np.argmin(cnt))
+    half = max(2, int(round(np.radians(20.0) / step)))
+    offs = np.arange(-half, half + 1)
+    y = cnt[(j + offs) % T]
+    a2, a1, _ = np.polyfit(offs.astype(float), y, 2)
+    delta = float(np.clip(-a1 / (2 * a2), -half, half)) if a2 > 0 else 0.0
+    th = (j + 0.5 + delta) * step
+    cut = np.cos(th) * scale.frame[0] + np.sin(th) * scale.frame[1]
+    # The minimum is flat (a 5 degree tilt lengthens the chord by 0.4 %) and a window moves it by
+    # a few degrees. Where it agrees (within 30 degrees) with the long side of the plate's
+    # minimum-area bounding rectangle, that side (exact for a rectangular plate, blind to holes
+    # and to the camera's uneven sampling) pins it down.
+    rect = _min_area_rectangle_axis(points, scale.frame)
+    if rect is not None and abs(float(cut @ rect)) >= np.cos(np.radians(30.0)):
+        return rect
+    return cut
+
+
+def _min_area_rectangle_axis(
+    points: NDArray[np.float64], frame: NDArray[np.float64]
+) -> NDArray[np.float64] | None:
+    """Long side of the minimum-area rectangle around the points seen in the plane of
+    frame[0], frame[1] (rotating calipers over the convex hull's edges), or None when the
+    rectangle is nearly square (aspect < 1.03)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    uv = points @ frame[:2].T
+    try:
+        hull = uv[ConvexHull(uv).vertices]
+    except (QhullError, ValueError):
+        return None
+    edges = np.roll(hull, -1, axis=0) - hull
+    ang = np.mod(np.arctan2(edges[:, 1], edges[:, 0]), np.pi / 2)
+    c, s = np.cos(ang), np.sin(ang)
+    x = hull[:, 0][None, :] * c[:, None] + hull[:, 1][None, :] * s[:, None]
+    y = -hull[:, 0][None, :] * s[:, None] + hull[:, 1][None, :] * c[:, None]
+    wx, wy = x.max(axis=1) - x.min(axis=1), y.max(axis=1) - y.min(axis=1)
+    k = int(np.argmin(wx * wy))
+    if max(wx[k], wy[k]) < 1.03 * min(wx[k], wy[k]):
+        return None
+    a = ang[k] if wx[k] >= wy[k] else ang[k] + np.pi / 2
+    return np.cos(a) * frame[0] + np.sin(a) * frame[1]
+
+
+def rosa_field(
+    points: NDArray[np.float64],
+    normals: NDArray[np.float64],
+    scale: ObjectScale,
+    params: FieldParams,
+    tree: cKDTree | None = None,
+    nb: Neighbours | None = None,
+) -> tuple[NDArray[np.float64], float, float]:
+    """ROSA direction: the least-represented direction of the ball neighbours' normals (the
+    eigenvector of the smallest eigenvalue of sum n n^T). Undefined on plates."""
+    R = params.ball_factor * scale.radius_m
+    if nb is None:
+        nb = Neighbours.query(tree or cKDTree(points), points, R, params.max_neighbours)
+    nrm = normals[nb.idx] * nb.valid[..., None]
+    _, vec = np.linalg.eigh(np.matmul(nrm.transpose(0, 2, 1), nrm))
+    return vec[:, :, 0], nb.radius_m, 0.0
+
+
+def _sign_reference(
+    scale: ObjectScale, base_normal: NDArray[np.float64] | None
+) -> tuple[NDArray, NDArray]:
+    ref = scale.frame[0] if base_normal is None else np.asarray(base_normal, float)
+    alt = scale.frame[0] if base_normal is not None else scale.frame[1]
+    return ref / np.linalg.norm(ref), alt
+
+
+def orient(
+    directions: NDArray[np.float64], ref: NDArray[np.float64], alt: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Flip directions so that v . ref >= 0 (v . alt where v is nearly perpendicular to ref):
+    the paper's "directions reorganised based on the base plane coefficients"."""
+    d = directions @ ref
+    d2 = directions @ alt
+    s = np.where(np.abs(d) > 0.1, np.sign(d), np.sign(d2))
+    s[s == 0] = 1.0
+    return directions * s[:, None]
+
+
+def smooth_field(
+    points: NDArray[np.float64],
+    directions: NDArray[np.float64],
+    sigma_m: float,
+    radius_m: float,
+    tree: cKDTree | None = None,
+    max_neighbours: int = 64,
+    random_state: int = 0,
+    mode: str = "tensor",
+    nb: Neighbours | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Gaussian-weighted smoothing, eq. (2): v_i,new = sum w_j v_j / sum w_j over neighbours within
+    d_s, w_j = exp(-|x_j - x_i|^2 / (2 sigma^2)) (the 1/sqrt(2 pi sigma^2) factor cancels).
+    The field is an orientation, not a vector (v and -v are the same cutting plane):
+    ``mode="vector"`` flips each v_j onto v_i's side and averages (eq. 2 as printed);
+    ``mode="tensor"`` (default) averages the orientation tensors w_j v_j v_j^T and takes the
+    principal eigenvector, which equals the vector mean where the field is coherent and lets the
+    majority win where it is not (a plate's corner branches, an elbow). Coherence is
+    |mean| (vector) or lambda_1 - lambda_2 of the mean tensor (1: all agree, 0: isotropic).
+
+    When d_s holds many more than ``max_neighbours`` points on average (plates), the sum runs over
+    a uniform random subset of sources instead of the nearest ones (an unbiased estimate of the
+    same weighted mean, not a smaller neighbourhood).
+
+    Parameters
+    ----------
+    points, directions : ndarray, shape (n_points, 3)
+    sigma_m, radius_m : float
+        sigma and d_s [m].
+
+    Returns
+    -------
+    smoothed : ndarray, shape (n_points, 3)
+    coherence : ndarray, shape (n_points,)
+    """
+    n = len(points)
+    if nb is not None and nb.radius_m >= radius_m:
+        # reuse the field's ball neighbourhoods (they contain the d_s ball)
+        inside = nb.valid & (nb.dist <= radius_m)
+        w = np.where(inside, np.exp(-0.5 * (np.where(inside, nb.dist, 0.0) / sigma_m) ** 2), 0.0)
+        vj = directions[nb.idx]
+        sgn = np.sign(_project(vj, directions))
+        return _weighted_orientation(w, vj, sgn, mode)
+    tree = tree or cKDTree(points)
+    probe = points[:: max(1, n // 50)]
+    typical = float(np.mean([len(g) for g in tree.query_ball_point(probe, radius_m, workers=1)]))
+    if typical > 2 * max_neighbours:
+        rng = np.random.default_rng(random_state)
+        m = max(8, int(n * max_neighbours / typical))
+        src = rng.choice(n, min(n, 4 * m), replace=False)
+        diff = points[:, None, :] - points[src][None, :, :]
+        d2 = np.einsum("nki,nki->nk", diff, diff)
+        w = np.where(d2 <= radius_m**2, np.exp(-0.5 * d2 / sigma_m**2), 0.0)
+        vj = directions[src][None, :, :]
+        sgn = np.sign(directions @ directions[src].T)
+    else:
+        k = min(max_neighbours, n)
+        dist, idx = tree.query(points, k=k, distance_upper_bound=radius_m, workers=1)
+        valid = np.isfinite(dist)
+        idx = np.where(valid, idx, 0)
+        w = np.where(valid, np.exp(-0.5 * (np.where(valid, dist, 0.0) / sigma_m) ** 2), 0.0)
+        vj = directions[idx]
+        sgn = np.sign(np.einsum("nki,ni->nk", vj, directions))
+    return _weighted_orientation(w, np.broadcast_to(vj, (n, w.shape[1], 3)), sgn, mode)
+
+
+def _weighted_orientation(w, vj, sgn, mode: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    wsum = np.maximum(w.sum(axis=1), 1e-12)
+    if mode == "tensor":
+        wv = vj * w[..., None]
+        M = np.matmul(wv.transpose(0, 2, 1), vj) / wsum[:, None, None]
+        lam, vec = np.linalg.eigh(M)
+        out = vec[:, :, 2]
+        coherence = np.clip(lam[:, 2] - lam[:, 1], 0.0, 1.0)
+        return out, coherence
+    sgn = np.where(sgn == 0, 1.0, sgn)
+    acc = np.matmul((w * sgn)[:, None, :], vj)[:, 0, :]
+    norm = np.linalg.norm(acc, axis=1)
+    coherence = norm / wsum
+    out = acc / np.maximum(norm, 1e-12)[:, None]
+    return out, coherence
+
+
+@single_blas_thread
+def compute_vector_field(
+    object_points: ArrayLike,
+    params: FieldParams | None = None,
+    base_normal: ArrayLike | None = None,
+) -> VectorField:
+    """Scale, working cloud, normals, raw field, smoothed field.
+
+    Parameters
+    ----------
+    object_points : array-like, shape (n_points, 3)
+        The object cloud [m] (``ObjectCloud.points``).
+    params : FieldParams, optional
+    base_normal : array-like, shape (3,), optional
+        Supporting-plane normal (``ObjectCloud.base_normal``) for the sign convention.
+
+    Returns
+    -------
+    VectorField
+    """
+    params = params or FieldParams()
+    pts = check_points(object_points, "object points")
+    if len(pts) < 20:
+        raise VisionError(
+            f"Expected an object cloud of at least 20 points to build the vector field, got "
+            f"{len(pts)}; the object is too small or too far for this depth resolution"
+        )
+    import time
+
+    tm: dict[str, float] = {}
+    t0 = time.perf_counter()
+    scale = estimate_scale(pts, params)
+    r = scale.radius_m
+    t1 = time.perf_counter()
+    tm["scale"] = t1 - t0
+    spacing = (params.plate_spacing_fraction if scale.plane_like else params.spacing_factor) * r
+    W, spacing = working_cloud(pts, spacing, params.max_points)
+    if len(W) < 10:
+        raise VisionError(f"The working cloud has only {len(W)} points; the object is too small")
+    tree = cKDTree(W)
+    if scale.plane_like:
+        S, seed_spacing, tree_s = W, spacing, tree
+    else:
+        # seeds: a coarser subset where the field is evaluated; W is the support that is counted
+        S, seed_spacing = working_cloud(W, params.seed_spacing_factor * r, params.max_points)
+        tree_s = cKDTree(S)
+    t2 = time.perf_counter()
+    tm["working_cloud"] = t2 - t1
+    nb = None
+    if scale.plane_like:
+        # principal axes of the evenly spaced working cloud (the raw cloud is denser where the
+        # camera is closer, which tilts its axes)
+        scale.frame, scale.extent = _principal(W)
+        normals = estimate_normals(W, tree, params.normal_neighbours)
+    else:
+        nb = Neighbours.query(tree, W, params.ball_factor * r, params.max_neighbours, seeds=S)
+        normals = nb.normals(params.normal_neighbours)
+    t3 = time.perf_counter()
+    tm["neighbours_normals"] = t3 - t2
+    if params.method == "rosa":
+        if nb is None:
+            v, R, d_c = rosa_field(W, normals, scale, params, tree, nb)
+        else:
+            nrm_w = estimate_normals(W, tree, params.normal_neighbours)
+            v, R, d_c = rosa_field(W, nrm_w, scale, params, tree, nb)
+    else:
+        v, R, d_c = cutting_plane_field(S, normals, scale, params, tree, nb)
+    t4 = time.perf_counter()
+    tm["cutting_planes"] = t4 - t3
+    sigma = (params.plate_sigma_factor if scale.plane_like else params.sigma_factor) * r
+    d_s = params.smooth_radius_factor * sigma
+    if scale.plane_like and params.method == "cutting_plane":
+        sm = np.broadcast_to(plate_axis(W, scale, params), W.shape).copy()
+        coh = np.ones(len(W))
+    else:
+        nb_s = None if nb is None else Neighbours.query(tree_s, S, d_s, params.max_neighbours // 2)
+        sm, coh = smooth_field(
+            S,
+            v,
+            sigma,
+            d_s,
+            tree_s,
+            random_state=params.random_state,
+            mode=params.smoothing,
+            nb=nb_s,
+        )
+    tm["smoothing"] = time.perf_counter() - t4
+    ref, alt = _sign_reference(
+        scale, None if base_normal is None else np.asarray(base_normal, float)
+    )
+    return VectorField(
+        points=S,
+        normals=normals,
+        directions=orient(v, ref, alt),
+        smoothed=orient(sm, ref, alt),
+        coherence=coh,
+        scale=scale,
+        spacing_m=seed_spacing,
+        ball_m=R,
+        cut_m=d_c,
+        sigma_m=sigma,
+        smooth_m=d_s,
+        support=W,
+        support_spacing_m=spacing,
+        neighbours=nb,
+        timings=tm,
+    )
