@@ -23,7 +23,13 @@ from numpy.typing import NDArray
 from .geometry import joint_state_from_points, points_from_depth
 from .types import ArticulatedModel, JointType
 
-__all__ = ["EpisodeResult", "ModelStateController", "robot_meta", "observe_sim_frame", "run_episode"]
+__all__ = [
+    "EpisodeResult",
+    "ModelStateController",
+    "robot_meta",
+    "observe_sim_frame",
+    "run_episode",
+]
 
 #: Success tolerances: reach within this of the open limit and then of the closed limit.
 GOAL_TOL = {JointType.REVOLUTE: math.radians(2.0), JointType.PRISMATIC: 0.01}
@@ -57,7 +63,9 @@ def observe_sim_frame(
     from .sim import render_frame
     from .vision import RobotPose
 
-    depth, intr, T, _mask, q = render_frame(object_name, states, seed=seed, noise=noise, urdf=urdf, joint=joint)
+    depth, intr, T, _mask, q = render_frame(
+        object_name, states, seed=seed, noise=noise, urdf=urdf, joint=joint
+    )
     pts, _ = points_from_depth(depth, intr, T)
     return pts, RobotPose.from_meta(robot_meta(), q), depth, intr, T
 
@@ -208,8 +216,14 @@ def run_episode(
     controller = ModelStateController(inner, mj)
     t0 = time.perf_counter()
     trace = execute(
-        object_name, [initial_state], controller, duration_s, stop=controller.stop, seed=seed,
-        urdf=urdf, joint=joint,
+        object_name,
+        [initial_state],
+        controller,
+        duration_s,
+        stop=controller.stop,
+        seed=seed,
+        urdf=urdf,
+        joint=joint,
     )
     secs["execute"] = time.perf_counter() - t0
     gt = object_joints(object_name, urdf, joint)[0]

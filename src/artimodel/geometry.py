@@ -70,9 +70,7 @@ def points_from_depth(
     return pts, np.column_stack([rows, cols]).astype(np.int64)
 
 
-def depth_from_points(
-    points_cam: ArrayLike, intrinsics: Intrinsics
-) -> NDArray[np.float64]:
+def depth_from_points(points_cam: ArrayLike, intrinsics: Intrinsics) -> NDArray[np.float64]:
     """Project camera-frame points into a depth image (nearest point wins), 0 where none falls.
 
     Parameters

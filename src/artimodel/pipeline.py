@@ -183,7 +183,9 @@ def _frame_states_from_demo(recording, joint: Joint, frame_t: NDArray) -> NDArra
     """States of frames recorded during a demonstration (same clock), else None."""
     for demo in recording.demos:
         if demo.n_samples >= 2 and demo.t[0] <= frame_t.min() and frame_t.max() <= demo.t[-1]:
-            pos = np.column_stack([np.interp(frame_t, demo.t, demo.position[:, k]) for k in range(3)])
+            pos = np.column_stack(
+                [np.interp(frame_t, demo.t, demo.position[:, k]) for k in range(3)]
+            )
             return joint_state_from_points(joint, pos)[:, None]
     return None
 
@@ -252,7 +254,9 @@ def build_model(
 
     # --- kinematics: traces, joint count, joints ---------------------------------------------
     t0 = time.perf_counter()
-    node_sets = [o.skeleton.nodes if o.skeleton is not None else np.zeros((0, 3)) for o in rep.observations]
+    node_sets = [
+        o.skeleton.nodes if o.skeleton is not None else np.zeros((0, 3)) for o in rep.observations
+    ]
     rep.traces = track_nodes(node_sets)
     try:
         rep.trace_analysis = analyse_traces(rep.traces, method=params.joint_method)
@@ -266,7 +270,8 @@ def build_model(
     joints: list[Joint]
     if n_joints <= 1 and demos:
         rep.demo_fit = fit_joint_from_demos(
-            [d.position for d in demos], method=params.joint_method,
+            [d.position for d in demos],
+            method=params.joint_method,
             random_state=params.random_state,
         )
         joints = [rep.demo_fit.joint]
@@ -288,7 +293,9 @@ def build_model(
     if len(joints) == 1 and demos and joints[0].type is not JointType.RIGID:
         frame_states = _frame_states_from_demo(recording, joints[0], t_frames)
     if frame_states is None and rep.trace_analysis is not None:
-        frame_states = np.asarray(rep.trace_analysis.frame_states, dtype=float).reshape(len(idx), -1)
+        frame_states = np.asarray(rep.trace_analysis.frame_states, dtype=float).reshape(
+            len(idx), -1
+        )
         if frame_states.shape[1] != len(joints):
             frame_states = None
     rep.frame_states = frame_states
@@ -363,7 +370,10 @@ def estimate_state(model: ArticulatedModel, object_points: ArrayLike) -> NDArray
             "recording whose frames show the object moving"
         )
     return estimate_joint_state(
-        model.joints, model.reference_points, model.reference_link, model.reference_state,
+        model.joints,
+        model.reference_points,
+        model.reference_link,
+        model.reference_state,
         object_points,
     )
 
@@ -422,7 +432,9 @@ def plan(
     joint = model.joints[model.force_policy.joint]
     s = float(state[model.force_policy.joint])
     profile = model.force_policy.profile(
-        s, goal, n_points=n_points,
+        s,
+        goal,
+        n_points=n_points,
         open_state=joint.upper if joint.upper > joint.lower else None,
         closed_state=joint.lower if joint.upper > joint.lower else None,
     )

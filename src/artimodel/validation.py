@@ -87,7 +87,9 @@ def check_unit_vector(v: ArrayLike, name: str = "axis") -> NDArray[np.float64]:
     return arr / norm
 
 
-def check_transform(T: ArrayLike, name: str = "transform", tol: float = 1e-5) -> NDArray[np.float64]:
+def check_transform(
+    T: ArrayLike, name: str = "transform", tol: float = 1e-5
+) -> NDArray[np.float64]:
     """Check a homogeneous rigid transform.
 
     Parameters
@@ -104,7 +106,11 @@ def check_transform(T: ArrayLike, name: str = "transform", tol: float = 1e-5) ->
     check_finite(arr, name)
     R = arr[:3, :3]
     if not np.allclose(R @ R.T, np.eye(3), atol=tol) or abs(np.linalg.det(R) - 1.0) > tol:
-        raise InputError(f"Expected {name} with a rotation in its upper-left 3x3 block, got {R.tolist()}")
+        raise InputError(
+            f"Expected {name} with a rotation in its upper-left 3x3 block, got {R.tolist()}"
+        )
     if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=tol):
-        raise InputError(f"Expected the last row of {name} to be [0, 0, 0, 1], got {arr[3].tolist()}")
+        raise InputError(
+            f"Expected the last row of {name} to be [0, 0, 0, 1], got {arr[3].tolist()}"
+        )
     return arr

@@ -21,7 +21,9 @@ def make_skeleton(rng):
 
 
 def test_joint_normalises_axis_and_round_trips():
-    j = Joint("revolute", [0, 0, 2.0], [1, 2, 3], -0.1, 1.1, name="hinge", reference_point=[1, 0, 0])
+    j = Joint(
+        "revolute", [0, 0, 2.0], [1, 2, 3], -0.1, 1.1, name="hinge", reference_point=[1, 0, 0]
+    )
     assert np.allclose(j.axis, [0, 0, 1])
     assert j.unit == "rad"
     d = j.to_dict()

@@ -285,7 +285,7 @@ def test_cli_export_urdf(tmp_path, capsys):
     assert "no such file" in capsys.readouterr().err
     (tmp_path / "bad.json").write_text("{not json")
     assert main(["export-urdf", str(tmp_path / "bad.json"), "--out", str(out)]) == 2
-    assert "Cannot read the model" in capsys.readouterr().err
+    assert "Cannot parse the model file" in capsys.readouterr().err
 
 
 def labelled_car_door():
