@@ -206,10 +206,12 @@ def run_episode(
 
     secs: dict[str, float] = {}
     t0 = time.perf_counter()
-    pts, robot, *_ = observe_sim_frame(object_name, [initial_state], seed, noise, urdf, joint)
+    pts, robot, _depth, _intr, T = observe_sim_frame(
+        object_name, [initial_state], seed, noise, urdf, joint
+    )
     secs["render"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    result = plan(model, pts, goal=goal, robot=robot)
+    result = plan(model, pts, goal=goal, robot=robot, view_point=T[:3, 3])
     secs["plan"] = time.perf_counter() - t0
     mj = model.joints[model.force_policy.joint]
     inner = PolicyController(model.force_policy, mj, goal=goal, feedback=feedback)

@@ -257,7 +257,7 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
 
         for i in range(cfg["states"]):
             s = lo + rng.uniform(0.05, 0.95, size=len(lo)) * (hi - lo)
-            pts, robot, *_ = observe_sim_frame(
+            pts, robot, _d, _k, T = observe_sim_frame(
                 obj,
                 s,
                 seed=10_000 + 97 * case.seed + i,
@@ -265,7 +265,7 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
                 urdf=case.urdf,
                 joint=case.joint,
             )
-            ob = observe(pts, robot)
+            ob = observe(pts, robot, view_point=T[:3, 3])
             if ob.skeleton is not None:
                 recog_frames.append(ob.skeleton)
             if model.reference_points is not None:

@@ -195,7 +195,7 @@ def run_demo(
         report(progress, "new episode", 0.0)
         pts, robot, depth, intr, T = observe_sim_frame("car_door", [s0], seed=seed + 4242)
         t0 = time.perf_counter()
-        rec_result = recognize_frame(store, pts, robot)
+        rec_result = recognize_frame(store, pts, robot, view_point=T[:3, 3])
         t_recog = time.perf_counter() - t0
         ep = run_episode(store.get(rec_result["name"]), "car_door", s0, seed=seed + 4242)
         summary["episode"] = {

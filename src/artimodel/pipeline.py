@@ -141,7 +141,10 @@ def robot_pose_for_frame(recording, i: int):
 
 
 def observe(
-    points_world: ArrayLike, robot=None, params: BuildParams | None = None
+    points_world: ArrayLike,
+    robot=None,
+    params: BuildParams | None = None,
+    view_point: ArrayLike | None = None,
 ) -> FrameObservation:
     """Object cloud and skeleton of one frame (paper sections 2.1.1-2.1.3).
 
@@ -152,6 +155,9 @@ def observe(
     robot : artimodel.vision.RobotPose, optional
         The arm in this frame, filtered out.
     params : BuildParams, optional
+    view_point : array-like, shape (3,), optional
+        Camera position in the world (``T_cam2world[:3, 3]``): lets the skeleton of a tube seen
+        from one side sit on its axis rather than on its visible surface.
 
     Returns
     -------
@@ -171,7 +177,7 @@ def observe(
     cloud = object_cloud_from_points(points_world, params.segmentation, robot=robot)
     try:
         result = extract_skeleton(
-            cloud.points, params.skeleton, base_normal=getattr(cloud, "base_normal", None)
+            cloud.points, params.skeleton, base_normal=cloud.base_normal, view_point=view_point
         )
         error = ""
     except VisionError as exc:
@@ -237,8 +243,10 @@ def build_model(
 
     # --- vision: one frame at a time -------------------------------------------------------
     t0 = time.perf_counter()
+    eye = recording.meta.T_cam2world[:3, 3]
     for k, i in enumerate(idx):
-        obs = observe(recording.points(int(i)), robot_pose_for_frame(recording, int(i)), params)
+        pts = recording.points(int(i))
+        obs = observe(pts, robot_pose_for_frame(recording, int(i)), params, view_point=eye)
         rep.observations.append(obs)
         report(progress, "skeletons", (k + 1) / len(idx))
     rep.timings["vision"] = time.perf_counter() - t0
@@ -339,7 +347,9 @@ def build_model(
             "source": str(recording.path),
             "object": recording.meta.object,
             "artimodel_version": __version__,
-            "seed": recording.meta.extra.get("seed"),
+            "seed": (recording.meta.extra.get("simulator") or {}).get(
+                "seed", recording.meta.extra.get("seed")
+            ),
             "joint_method": params.joint_method,
             "n_frames": int(len(idx)),
             "n_demos": len(demos),
@@ -403,6 +413,7 @@ def plan(
     robot=None,
     params: BuildParams | None = None,
     n_points: int = 200,
+    view_point: ArrayLike | None = None,
 ) -> PlanResult:
     """Estimate the current state from one frame and generate the force profile of a task.
 
@@ -415,6 +426,8 @@ def plan(
     robot : artimodel.vision.RobotPose, optional
     params : BuildParams, optional
     n_points : int
+    view_point : array-like, shape (3,), optional
+        Camera position in the world (see :func:`observe`).
 
     Returns
     -------
@@ -427,7 +440,7 @@ def plan(
             f"Model {model.name!r} has no force policy (it was built without demonstrations); "
             "rebuild it from a recording with at least two demonstrations"
         )
-    obs = observe(points_world, robot, params)
+    obs = observe(points_world, robot, params, view_point=view_point)
     state = estimate_state(model, obs.points)
     joint = model.joints[model.force_policy.joint]
     s = float(state[model.force_policy.joint])

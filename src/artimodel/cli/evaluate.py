@@ -26,15 +26,12 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
 
 
 def run(args) -> Output:
-    from threadpoolctl import threadpool_limits
-
     from ..evaluation import run_suite
     from ..io import atomic_write_json
     from ..progress import StderrProgress
 
-    with threadpool_limits(1):
-        res = run_suite(args.suite, workdir=args.workdir, data_root=args.data,
-                        progress=StderrProgress(enabled=not args.quiet))
+    res = run_suite(args.suite, workdir=args.workdir, data_root=args.data,
+                    progress=StderrProgress(enabled=not args.quiet))
     atomic_write_json(args.out, to_jsonable(res))
     stages = ", ".join(f"{k} {v:.2f}s" for k, v in res["stage_seconds"].items())
     text = f"{res['table']}\n\nmedian time per stage: {stages}\nwrote {args.out}"

@@ -90,8 +90,12 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # usage errors (2) and --help / --version (0) as a return code
         return int(exc.code or 0)
+    from threadpoolctl import threadpool_limits
+
     try:
-        with _stdout_to_stderr():
+        # one BLAS thread: the arrays here are small and tall, where OpenBLAS's threads cost far
+        # more than they bring (a (300k, 3) x (3, 3) product: 2 ms single, 120 ms threaded under load)
+        with _stdout_to_stderr(), threadpool_limits(1):
             out: Output = args._run(args)
     except InputError as exc:
         if args.debug:

@@ -43,7 +43,10 @@ def run(args) -> Output:
         model = store.get(args.name)
     finally:
         store.close()
-    result = plan(model, frame.points, goal=args.goal, robot=frame.robot, n_points=args.points)
+    result = plan(
+        model, frame.points, goal=args.goal, robot=frame.robot, n_points=args.points,
+        view_point=frame.meta.T_cam2world[:3, 3],
+    )
     cols, table = result.profile.to_table()
     write_csv_table(args.out, cols, table)
     prof = result.profile

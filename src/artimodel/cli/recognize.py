@@ -27,7 +27,7 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
     return p
 
 
-def recognize_frame(store, points, robot=None) -> dict:
+def recognize_frame(store, points, robot=None, view_point=None) -> dict:
     """Recognise the object in one frame's points and estimate its joint state.
 
     Returns
@@ -38,7 +38,7 @@ def recognize_frame(store, points, robot=None) -> dict:
     from ..pipeline import estimate_state, observe
     from ..recognition import best_match, recognize
 
-    obs = observe(points, robot)
+    obs = observe(points, robot, view_point=view_point)
     if obs.skeleton is None:
         from ..errors import RecognitionError
 
@@ -74,7 +74,7 @@ def run(args) -> Output:
     frame = load_frame(args)
     store = open_store(args.store, create=False)
     try:
-        data = recognize_frame(store, frame.points, frame.robot)
+        data = recognize_frame(store, frame.points, frame.robot, frame.meta.T_cam2world[:3, 3])
     finally:
         store.close()
     lines = [f"recognised {data['name']!r} (score {data['score']:.3f})"]
