@@ -208,11 +208,18 @@ def voxel_downsample(
         raise InputError(f"Expected a positive voxel size, got {voxel_m!r}")
     if len(pts) == 0:
         return pts.copy(), np.zeros(0, dtype=np.int64)
-    keys = np.floor((pts - pts.min(axis=0)) / voxel_m).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    keys3 = np.floor((pts - pts.min(axis=0)) / voxel_m).astype(np.int64)
+    dims = keys3.max(axis=0) + 1
+    if float(dims[0]) * float(dims[1]) * float(dims[2]) < 2.0**62:
+        # one int64 key per voxel: np.unique sorts integers, not rows (about 10x faster)
+        key = (keys3[:, 0] * dims[1] + keys3[:, 1]) * dims[2] + keys3[:, 2]
+        _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    else:  # pragma: no cover - a scene of more than 2^62 voxels
+        _, inverse, counts = np.unique(keys3, axis=0, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
-    sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse, pts)
+    sums = np.column_stack(
+        [np.bincount(inverse, weights=pts[:, k], minlength=len(counts)) for k in range(3)]
+    )
     return sums / counts[:, None], inverse
 
 

@@ -70,6 +70,16 @@ def test_voxel_downsample_centroids():
     assert np.allclose(cent[inv[0]], [0.015, 0.015, 0.015])
 
 
+def test_voxel_downsample_matches_row_unique_reference():
+    pts = np.random.default_rng(0).uniform(-1, 1, size=(5000, 3))
+    cent, inv = voxel_downsample(pts, 0.1)
+    keys = np.floor((pts - pts.min(axis=0)) / 0.1).astype(np.int64)
+    _, ref_inv = np.unique(keys, axis=0, return_inverse=True)
+    assert np.array_equal(inv, ref_inv.reshape(-1))
+    for v in (0, 17, len(cent) - 1):
+        assert np.allclose(cent[v], pts[inv == v].mean(axis=0))
+
+
 def test_line_distances():
     assert line_to_line_distance([1, 0, 0], [0, 0, 0], [0, 1, 0], [0, 0, 2]) == pytest.approx(2.0)
     assert line_to_line_distance([1, 0, 0], [0, 0, 0], [1, 0, 0], [0, 3, 4]) == pytest.approx(5.0)

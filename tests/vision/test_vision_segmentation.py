@@ -6,10 +6,8 @@ import numpy as np
 import pytest
 
 from artimodel.errors import InputError, VisionError
-from artimodel.geometry import voxel_downsample
 from artimodel.vision import SegmentationParams, object_cloud_from_depth, object_cloud_from_points
 from artimodel.vision import synthetic as sy
-from artimodel.vision.segmentation import voxel_grid
 
 CAM = sy.look_at([0.3, -1.4, 1.3], [0.0, 0.0, 0.5])
 
@@ -23,13 +21,6 @@ def scene():
     pts_obj, _ = sy.synthetic_cloud(shape, CAM, intr, np.random.default_rng(0), noise=False)
     pts, depth = sy.synthetic_cloud(shape, CAM, intr, np.random.default_rng(1), background=bg)
     return shape, pts, depth, intr
-
-
-def test_voxel_grid_matches_geometry_voxel_downsample():
-    pts = np.random.default_rng(0).uniform(-1, 1, size=(5000, 3))
-    a, ia = voxel_grid(pts, 0.1)
-    b, ib = voxel_downsample(pts, 0.1)
-    assert np.allclose(a, b) and np.array_equal(ia, ib)
 
 
 def test_object_extracted_from_floor_and_wall(scene):

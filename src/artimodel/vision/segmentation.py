@@ -20,7 +20,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import InputError, VisionError
-from ..geometry import fit_plane, points_from_depth, voxel_downsample  # noqa: F401
+from ..geometry import fit_plane, points_from_depth, voxel_downsample
 from ..types import Intrinsics
 from ..validation import check_points
 from ._threads import single_blas_thread
@@ -35,7 +35,6 @@ __all__ = [
     "object_cloud_from_depth",
     "ransac_plane",
     "euclidean_clusters",
-    "voxel_grid",
 ]
 
 
@@ -189,41 +188,6 @@ class ObjectCloud:
         }
 
 
-def voxel_grid(
-    points: NDArray[np.float64], voxel_m: float
-) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Voxel-grid filter with the result of :func:`artimodel.geometry.voxel_downsample` (centroids
-    sorted by voxel index, and the voxel of every point), ~10x faster on a full frame: the three
-    voxel coordinates are packed into one int64 key, so ``np.unique`` sorts integers instead of
-    rows.
-
-    Parameters
-    ----------
-    points : ndarray, shape (n_points, 3)
-    voxel_m : float
-
-    Returns
-    -------
-    centroids : ndarray, shape (n_voxels, 3)
-    inverse : ndarray, shape (n_points,), int
-    """
-    if len(points) == 0:
-        return points.copy(), np.zeros(0, dtype=np.int64)
-    keys3 = np.floor((points - points.min(axis=0)) / voxel_m).astype(np.int64)
-    dims = keys3.max(axis=0) + 1
-    if (
-        float(dims[0]) * float(dims[1]) * float(dims[2]) >= 2.0**62
-    ):  # pragma: no cover - huge scenes
-        return voxel_downsample(points, voxel_m)
-    key = (keys3[:, 0] * dims[1] + keys3[:, 1]) * dims[2] + keys3[:, 2]
-    _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
-    sums = np.column_stack(
-        [np.bincount(inverse, weights=points[:, k], minlength=len(counts)) for k in range(3)]
-    )
-    return sums / counts[:, None], inverse
-
-
 def ransac_plane(
     points: NDArray[np.float64],
     distance_m: float,
@@ -300,7 +264,7 @@ def _patch_extent(points: NDArray[np.float64], cell: float) -> float:
     """Width (largest principal extent) of the largest connected patch, on a coarse grid."""
     if len(points) < 3:
         return 0.0
-    coarse, _ = voxel_grid(points, cell)
+    coarse, _ = voxel_downsample(points, cell)
     lab = euclidean_clusters(coarse, cell * 1.75)
     patch = coarse[lab == 0]
     if len(patch) < 3:
@@ -341,7 +305,7 @@ def object_cloud_from_points(
     if len(pts) == 0:
         raise VisionError("Expected a scene cloud with points, got none (the depth frame is empty)")
     rng = np.random.default_rng(params.random_state)
-    vox, inverse = voxel_grid(pts, params.voxel_m)
+    vox, inverse = voxel_downsample(pts, params.voxel_m)
     n_vox = len(vox)
     alive = np.ones(n_vox, dtype=bool)
     robot_vox = np.zeros(n_vox, dtype=bool)
@@ -412,7 +376,7 @@ def object_cloud_from_points(
     bridge = robot_vox & ~on_background
     members = np.flatnonzero(alive | bridge)
     cell = params.cluster_tolerance_m / 2.0
-    coarse, cinv = voxel_grid(vox[members], cell)
+    coarse, cinv = voxel_downsample(vox[members], cell)
     clab = euclidean_clusters(coarse, params.cluster_tolerance_m)
     lab = clab[cinv]
     is_obj = alive[members]
