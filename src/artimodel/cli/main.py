@@ -1,7 +1,7 @@
 """The ``artimodel`` command: one sub-command per verb (DESIGN.md "Command-line contract").
 
-Every sub-command module ``artimodel.cli.<name>`` defines ``register(subparsers)`` (adds its parser and
-returns it) and ``run(args) -> Output``. Exit codes: 0 success, 2 bad input (message only, traceback
+Every sub-command module ``artimodel.cli.<name>`` defines ``register(subparsers, parents)`` (adds its
+parser with the shared ``parents`` options and returns it) and ``run(args) -> Output``. Exit codes: 0 success, 2 bad input (message only, traceback
 with ``--debug``), 1 any other failure. With ``--json`` exactly one JSON document goes to stdout;
 progress, logs and anything a C library prints (pybullet's banner) go to stderr.
 """
@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
-import importlib.util
 import os
 import sys
 import traceback
@@ -60,10 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name in COMMANDS:
-        modname = f"artimodel.cli.{name.replace('-', '_')}"
-        if importlib.util.find_spec(modname) is None:  # TODO(integration): remove once all exist
-            continue
-        module = importlib.import_module(modname)
+        module = importlib.import_module(f"artimodel.cli.{name.replace('-', '_')}")
         p = module.register(sub, [common])
         p.set_defaults(_run=module.run)
     return parser
