@@ -11,15 +11,14 @@ clusters, robot voxels) and ``timings_s``.
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..io import atomic_write_json, depth_from_units, load_meta, read_csv_table, read_depth_png
+from ..io import atomic_write_json, depth_from_units, load_meta, read_depth_png
 from ..progress import StderrProgress, report
 from .common import Output
+from .frames import robot_state_for
 
 NAME = "skeleton"
 
@@ -54,24 +53,6 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
     return p
 
 
-def _robot_state(args, depth_path: Path, n_hint: int | None) -> np.ndarray | None:
-    if args.robot_state:
-        try:
-            return np.array([float(v) for v in args.robot_state.split(",")], dtype=np.float64)
-        except ValueError:
-            raise InputError(
-                f"Expected --robot-state as comma-separated numbers, got {args.robot_state!r}"
-            ) from None
-    m = re.fullmatch(r"(\d+)\.png", depth_path.name)
-    csv = depth_path.parent.parent / "robot" / "joint_positions.csv"
-    if m and depth_path.parent.name == "depth" and csv.is_file():
-        _, table = read_csv_table(csv)
-        i = int(m.group(1))
-        if 0 <= i < len(table):
-            return table[i, 1:]
-    return None
-
-
 def run(args) -> Output:
     from threadpoolctl import threadpool_limits
 
@@ -84,7 +65,7 @@ def run(args) -> Output:
     depth = depth_from_units(units, meta.intrinsics.depth_scale)
     robot = None
     if meta.robot and not args.no_robot_filter:
-        q = _robot_state(args, depth_path, None)
+        q = robot_state_for(depth_path, args.robot_state)
         if q is not None:
             robot = RobotPose.from_meta(meta.robot, q)
     report(progress, "segmentation", 0.0)
