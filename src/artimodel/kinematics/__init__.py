@@ -1,0 +1,42 @@
+"""Kinematics: node traces, joint number (eq. 3), joint type / axis / limits (eq. 4 and BIC), joint
+state from one frame. Pure array functions (no file I/O)."""
+
+from .joint_count import (
+    JointCountResult,
+    TraceAnalysis,
+    analyse_traces,
+    dif_cost,
+    estimate_joint_count,
+)
+from .joints import (
+    METHODS,
+    JointFit,
+    estimate_noise,
+    fit_joint,
+    fit_joint_from_demos,
+    fit_joints_from_traces,
+    paper_type_rule,
+)
+from .state import estimate_joint_state, make_state_reference, pose_points, states_at_times
+from .tracking import default_gate, track_nodes
+
+__all__ = [
+    "JointCountResult",
+    "TraceAnalysis",
+    "analyse_traces",
+    "dif_cost",
+    "estimate_joint_count",
+    "METHODS",
+    "JointFit",
+    "estimate_noise",
+    "fit_joint",
+    "fit_joint_from_demos",
+    "fit_joints_from_traces",
+    "paper_type_rule",
+    "estimate_joint_state",
+    "make_state_reference",
+    "pose_points",
+    "states_at_times",
+    "default_gate",
+    "track_nodes",
+]
