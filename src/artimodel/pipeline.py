@@ -186,13 +186,17 @@ def observe(
 
 
 def _frame_states_from_demo(recording, joint: Joint, frame_t: NDArray) -> NDArray | None:
-    """States of frames recorded during a demonstration (same clock), else None."""
+    """States of frames recorded during a demonstration (same clock), else None.
+
+    Returns
+    -------
+    states : ndarray, shape (n_frames, 1) or None
+    """
+    from .kinematics import states_at_times
+
     for demo in recording.demos:
         if demo.n_samples >= 2 and demo.t[0] <= frame_t.min() and frame_t.max() <= demo.t[-1]:
-            pos = np.column_stack(
-                [np.interp(frame_t, demo.t, demo.position[:, k]) for k in range(3)]
-            )
-            return joint_state_from_points(joint, pos)[:, None]
+            return states_at_times(joint, demo.t, demo.position, frame_t)[:, None]
     return None
 
 
