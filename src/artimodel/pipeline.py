@@ -18,6 +18,7 @@ the force policy, the state reference and the state estimate share one conventio
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -27,7 +28,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import __version__
 from .errors import KinematicsError, VisionError
-from .geometry import joint_state_from_points
 from .progress import ProgressFn, report
 from .types import ArticulatedModel, Joint, JointType, Skeleton
 
@@ -58,6 +58,13 @@ class BuildParams:
         Use at most this many frames, evenly spread (None: all).
     learn_force : bool
         Learn the force policy from the demonstrations (when there are at least two).
+    max_path_score : float
+        One joint "explains" the demonstrations when the RMS deviation of all their handle samples
+        from it is at most this fraction of the travel; then node traces that suggest several
+        moving links are overruled (a skeleton node sliding along a door is no second joint).
+        Measured on simulated demonstrations (3 demos, seeds 0, 1, 2, 5): car door, cabinet door,
+        dishwasher, drawer 0.006 to 0.015; tap 0.034 to 0.061 (the hand slides along a 16 cm
+        lever); phone arm (two joints) 0.10 to 0.17.
     random_state : int
     """
 
@@ -66,6 +73,7 @@ class BuildParams:
     joint_method: str = "bic"
     max_frames: int | None = None
     learn_force: bool = True
+    max_path_score: float = 0.08
     random_state: int = 0
 
 
@@ -112,6 +120,9 @@ class BuildReport:
         Joints fitted to the skeleton node traces (vision only).
     demo_fit : artimodel.kinematics.JointFit or None
         Joint fitted to the demonstrations' end-effector trajectories.
+    demo_path_score : float
+        RMS deviation of the demonstrated handle path from that one joint, relative to its travel
+        (``kinematics.path_score``); NaN without demonstrations.
     frame_states : ndarray, shape (n_used, n_joints)
         Joint state of every used frame in the model's convention.
     demo_states : list of ndarray
@@ -126,6 +137,7 @@ class BuildReport:
     trace_analysis: Any = None
     trace_joints: list[Joint] = field(default_factory=list)
     demo_fit: Any = None
+    demo_path_score: float = math.nan
     frame_states: NDArray[np.float64] | None = None
     demo_states: list[NDArray[np.float64]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
@@ -230,6 +242,7 @@ def build_model(
         analyse_traces,
         fit_joint_from_demos,
         make_state_reference,
+        path_score,
         track_nodes,
     )
 
@@ -280,12 +293,29 @@ def build_model(
     report(progress, "joints", 0.5)
     demos = [d for d in recording.demos if d.n_samples >= 3]
     joints: list[Joint]
-    if n_joints <= 1 and demos:
+    if demos:
         rep.demo_fit = fit_joint_from_demos(
             [d.position for d in demos],
             method=params.joint_method,
             random_state=params.random_state,
         )
+        rep.demo_path_score = path_score(
+            rep.demo_fit, np.concatenate([d.position for d in demos]), keep=1.0
+        )
+    single_explains = rep.demo_fit is not None and rep.demo_path_score <= params.max_path_score
+    if n_joints > 1 and single_explains:
+        rep.notes.append(
+            f"node traces suggest {n_joints} moving links, but one joint explains the "
+            f"demonstrated handle path (RMS deviation {100 * rep.demo_path_score:.1f}% of its "
+            "travel): modelled as a single joint"
+        )
+        n_joints = 1
+    if n_joints <= 1 and rep.demo_fit is not None:
+        if not single_explains:
+            rep.notes.append(
+                f"one joint explains the demonstrations only to {100 * rep.demo_path_score:.1f}% "
+                "of their travel, but the node traces show no second moving link"
+            )
         joints = [rep.demo_fit.joint]
         if not joints[0].name:
             joints[0].name = "joint_0"

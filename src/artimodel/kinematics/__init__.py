@@ -7,6 +7,7 @@ from .joint_count import (
     analyse_traces,
     dif_cost,
     estimate_joint_count,
+    path_score,
 )
 from .joints import (
     METHODS,
@@ -26,6 +27,7 @@ __all__ = [
     "analyse_traces",
     "dif_cost",
     "estimate_joint_count",
+    "path_score",
     "METHODS",
     "JointFit",
     "estimate_noise",

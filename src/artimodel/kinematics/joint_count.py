@@ -50,6 +50,7 @@ __all__ = [
     "estimate_joint_count",
     "TraceAnalysis",
     "analyse_traces",
+    "path_score",
 ]
 
 
@@ -283,7 +284,7 @@ def _model_distance(joint: Joint, radius: float, pts: NDArray) -> NDArray:
     return np.linalg.norm(pts - joint.origin, axis=1)
 
 
-def _score(fit: JointFit | None, pts: NDArray, keep: float = 0.8) -> float:
+def path_score(fit: JointFit | None, pts: NDArray, keep: float = 0.8) -> float:
     """How well one joint explains a track: RMS distance of the closest ``keep`` fraction of *all*
     samples to the fitted path (a fit that calls half the samples outliers must not look good;
     a few frames where the skeleton node jumped elsewhere may), relative to the track's travel.
@@ -482,7 +483,7 @@ def analyse_traces(
                 if _motion(pts) < static_tol:
                     continue
                 fit, ok = _fit_track(pts, method, **fit_kwargs)
-                sc = _score(fit, pts[ok]) if fit is not None else math.inf
+                sc = path_score(fit, pts[ok]) if fit is not None else math.inf
                 if math.isfinite(sc):
                     cands.append((sc, fit.travel_m, tr, parent, fit, ok, pts, chain))
         # a joint must move its track by a significant part of the object and explain it well
