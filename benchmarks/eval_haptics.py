@@ -1,0 +1,183 @@
+"""Accuracy of the haptics pipeline on simulated recordings (issue 4 "Done when"):
+
+1. per object (car_door, drawer, cabinet_door) and phase: RMSE of the GMR mean force against the
+   simulator's ground-truth required force, relative to its peak; and, for reference, the RMSE of
+   the recorded (wrist-sensor) force itself against the same ground truth, which bounds what any
+   learner of the recorded force can reach;
+2. generalisation: the car_door policy executed through the arm in the simulator
+   (``artimodel.sim.execution.execute``) from random initial states (trial 0 starts at the paper's
+   8 degrees): success = the door gets within 2 degrees of fully open and then of closed.
+
+Run:  .venv/bin/python benchmarks/eval_haptics.py [--trials 20]
+      [--objects car_door drawer cabinet_door]
+
+Uses the ground-truth joint of each recording (``recording.ground_truth.joints[0]``), or with
+``--joint fitted`` the joint fitted to the demonstrations by ``kinematics.joints``. The per-sample
+and per-state errors are taken at the ground-truth states either way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def phase_rmse(policy, rec, forces=None):
+    """{phase: (rmse, peak)} of the policy mean (or of ``forces``) against the required force."""
+    from artimodel.haptics.phases import PHASES, label_phases
+
+    out = {}
+    for phase in PHASES:
+        err, peak = [], 0.0
+        for k, tr in enumerate(rec.ground_truth.demos):
+            s = tr.state[:, 0]
+            m = label_phases(s, direction=policy.open_sign) == (1 if phase == "open" else -1)
+            pred = policy.predict_batch(s[m], phase)[0] if forces is None else forces[k][m]
+            err.append(pred - tr.required_force[m])
+            peak = max(peak, float(np.linalg.norm(tr.required_force[m], axis=1).max()))
+        e = np.concatenate(err)
+        out[phase] = (float(np.sqrt((e**2).sum(axis=1).mean())), peak)
+    return out
+
+
+def state_rmse(policy, rec, n_grid=200):
+    """{phase: (rmse_state_weighted, rmse_vs_mean_curve, peak)}.
+
+    state-weighted: each demonstration's required force and the policy compared on a uniform state
+    grid (each degree counts the same, however long the demonstrator lingered there, e.g. at the
+    turn); vs mean curve: the policy against the mean over demonstrations of the required force
+    at each state (the "average expert behaviour" the paper extracts), i.e. the learning error
+    without the spread between demonstrations that no f(s) can follow.
+    """
+    from artimodel.haptics.alignment import resample_on_state_grid
+    from artimodel.haptics.phases import PHASES, label_phases
+
+    out = {}
+    for phase in PHASES:
+        segs, peak = [], 0.0
+        for tr in rec.ground_truth.demos:
+            s = tr.state[:, 0]
+            m = label_phases(s, direction=policy.open_sign) == (1 if phase == "open" else -1)
+            segs.append((s[m], tr.required_force[m]))
+            peak = max(peak, float(np.linalg.norm(tr.required_force[m], axis=1).max()))
+        lo = max(float(x.min()) for x, _ in segs)
+        hi = min(float(x.max()) for x, _ in segs)
+        grid = np.linspace(lo, hi, n_grid)
+        per_demo, curves = [], []
+        for x, f in segs:
+            g, req = resample_on_state_grid(x, f, grid)
+            per_demo.append(policy.predict_batch(g, phase)[0] - req)
+            if len(g) == n_grid:
+                curves.append(req)
+        e = np.concatenate(per_demo)
+        mean_curve = np.mean(curves, axis=0)
+        e2 = policy.predict_batch(grid, phase)[0] - mean_curve
+        out[phase] = (
+            float(np.sqrt((e**2).sum(axis=1).mean())),
+            float(np.sqrt((e2**2).sum(axis=1).mean())),
+            peak,
+        )
+    return out
+
+
+def run_trial(policy, joint, initial_deg, duration_s=25.0, feedback=True, tol_deg=2.0):
+    from artimodel.haptics.control import PolicyController
+    from artimodel.sim.execution import execute
+
+    ctrl = PolicyController(policy, joint, feedback=feedback)
+    tr = execute("car_door", np.deg2rad(initial_deg), ctrl, duration_s, stop=ctrl.stop)
+    s = np.rad2deg(tr.states[:, 0])
+    upper, lower = float(np.rad2deg(tr.upper[0])), float(np.rad2deg(tr.lower[0]))
+    i_open = int(np.argmax(s))
+    opened = upper - s[i_open] <= tol_deg
+    closed = bool(np.any(s[i_open:] - lower <= tol_deg))
+    return opened and closed, float(s[i_open]), float(s[-1]), float(tr.t[-1])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="haptics accuracy on simulated recordings")
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--objects", nargs="*", default=["car_door", "drawer", "cabinet_door"])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--feed-forward", action="store_true", help="no feedback term (paper's pure f(s))"
+    )
+    ap.add_argument(
+        "--joint",
+        choices=["truth", "fitted"],
+        default="truth",
+        help="joint model: the simulator's ground truth, or kinematics.joints.fit_joint_from_demos",
+    )
+    args = ap.parse_args(argv)
+
+    from artimodel.haptics.policy import fit_force_policy, fit_force_policy_from_states
+    from artimodel.io import load_recording
+    from artimodel.sim import simulate_recording
+
+    policies = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        print("RMSE of the GMR mean force against the ground-truth required force, % of its peak:")
+        print("  per sample | per state (uniform state grid) | vs the demos' mean required force")
+        print("  floor: a state-only GMR fitted to the ground-truth forces themselves (per sample)")
+        print("  sensor: the recorded wrist-sensor force itself (per sample)\n")
+        print(
+            f"{'object':<14}{'phase':<7}{'peak [N]':>9}{'per sample':>12}{'per state':>11}"
+            f"{'vs mean':>9}{'floor':>8}{'sensor':>8}"
+        )
+        for obj in args.objects:
+            rec_dir = simulate_recording(obj, Path(tmp) / obj, frames=1, demos=3, seed=args.seed)
+            rec = load_recording(rec_dir)
+            joint = rec.ground_truth.joints[0]
+            if args.joint == "fitted":
+                from artimodel.kinematics.joints import fit_joint_from_demos
+
+                joint = fit_joint_from_demos([d.position for d in rec.demos]).joint
+            policy = fit_force_policy(joint, rec.demos)
+            policies[obj] = (policy, joint)
+            ours = phase_rmse(policy, rec)
+            sensor = phase_rmse(policy, rec, forces=[d.force for d in rec.demos])
+            by_state = state_rmse(policy, rec)
+            gt = rec.ground_truth.demos
+            floor_policy = fit_force_policy_from_states(
+                [t.state[:, 0] for t in gt], [t.required_force for t in gt]
+            )
+            floor = phase_rmse(floor_policy, rec)
+            for phase in ours:
+                r, p = ours[phase]
+                rs, rm, _ = by_state[phase]
+                print(
+                    f"{obj:<14}{phase:<7}{p:9.2f}{100 * r / p:11.1f}%{100 * rs / p:10.1f}%"
+                    f"{100 * rm / p:8.1f}%{100 * floor[phase][0] / p:7.1f}%"
+                    f"{100 * sensor[phase][0] / p:7.1f}%"
+                )
+    if "car_door" not in policies or args.trials <= 0:
+        return 0
+    policy, joint = policies["car_door"]
+    rng = np.random.default_rng(args.seed)
+    starts = [8.0] + list(rng.uniform(0.0, 40.0, args.trials - 1))
+    ok = 0
+    print(
+        f"\n{'trial':<6}{'start [deg]':>12}{'max [deg]':>10}{'end [deg]':>10}{'t [s]':>7}  result"
+    )
+    for i, s0 in enumerate(starts):
+        t0 = time.perf_counter()
+        success, smax, send, T = run_trial(policy, joint, s0, feedback=not args.feed_forward)
+        ok += success
+        print(
+            f"{i:<6}{s0:12.2f}{smax:10.2f}{send:10.2f}{T:7.2f}  {'ok' if success else 'FAIL'}"
+            f"  ({time.perf_counter() - t0:.1f} s wall)",
+            flush=True,
+        )
+    print(
+        f"\ncar_door execution: {ok} / {len(starts)} trials reached within 2 deg of open, "
+        "then of closed"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
