@@ -30,9 +30,12 @@ from .recording import (
     write_csv_table,
 )
 from .rosbag import BagImportResult, BagTopic, bag_topics, export_bag, import_bag
+from .trajectory import TrajectoryFileError, read_trajectory
 from .tum import DepthFolderImportResult, import_depth_folder
 
 __all__ = [
+    "TrajectoryFileError",
+    "read_trajectory",
     "atomic_directory",
     "atomic_write_bytes",
     "atomic_write_json",
