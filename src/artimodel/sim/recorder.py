@@ -87,19 +87,15 @@ def make_world(
     return World(spec)
 
 
-def place_camera(world: World) -> KinectCamera:
-    """The Kinect above and behind the robot, looking at the object, far enough back that the
-    object's whole swept volume is in view (with a 3 % margin)."""
-    corners = world.swept_points()
-    lo, hi = corners.min(axis=0), corners.max(axis=0)
-    target = 0.5 * (lo + hi)
-    dxy = target[:2] / max(float(np.linalg.norm(target[:2])), 1e-9)
-    back = np.array([-dxy[0], -dxy[1], 0.0])
+def _frame_camera(world_corners: NDArray, target: NDArray, start: NDArray, back: NDArray):
+    """Move the eye back (and up) from ``start`` along ``back`` until every corner is in view
+    with a 3 % margin; the last candidate when none fits."""
+    cam = None
     for extra in np.arange(0.0, 3.0, 0.05):
-        eye = np.array([0.0, 0.0, 1.8]) + back * (0.35 + extra) + np.array([0, 0, 0.2 * extra])
+        eye = start + back * (0.35 + extra) + np.array([0, 0, 0.2 * extra])
         cam = KinectCamera.looking_at(eye, target)
         T = cam.T_cam2world
-        pc = (corners - T[:3, 3]) @ T[:3, :3]
+        pc = (world_corners - T[:3, 3]) @ T[:3, :3]
         u = cam.intrinsics.fx * pc[:, 0] / pc[:, 2] + cam.intrinsics.cx
         v = cam.intrinsics.fy * pc[:, 1] / pc[:, 2] + cam.intrinsics.cy
         W, H = cam.intrinsics.width, cam.intrinsics.height
@@ -112,6 +108,99 @@ def place_camera(world: World) -> KinectCamera:
         ):
             return cam
     return cam
+
+
+# Camera candidates: azimuth of the "behind the robot" direction [deg] and eye height [m]. The
+# first is the plain "straight behind" mount; the others swing it sideways and up so that the arm
+# and an edge-on panel (a car door opening towards the robot) do not hide the moving links.
+CAMERA_AZIMUTHS_DEG = (0.0, -25.0, 25.0, -50.0, 50.0)
+CAMERA_HEIGHTS_M = (1.8, 2.2)
+CAMERA_SCORE_FRACTIONS = (0.0, 0.5, 1.0)
+_SCORE_W, _SCORE_H = 320, 240
+
+
+def _visible_link_pixels(world: World, cam: KinectCamera, n_links: int) -> NDArray:
+    """Expected pixels of each moving link (labels 11 + k) that return depth, in a
+    low-resolution render, shape (n_links,): each pixel weighted by the probability that the
+    Kinect model keeps it at its incidence angle (a panel seen edge-on returns almost nothing).
+    """
+    from .camera import FAR, FOV_V_DEG, NEAR, _normals_cos
+
+    pb = world.pb
+    T = cam.T_cam2world
+    eye = T[:3, 3]
+    view = pb.computeViewMatrix(eye.tolist(), (eye + T[:3, 2]).tolist(), (-T[:3, 1]).tolist())
+    proj = pb.computeProjectionMatrixFOV(FOV_V_DEG, _SCORE_W / _SCORE_H, NEAR, FAR)
+    _, _, _, buf, seg = pb.getCameraImage(
+        _SCORE_W,
+        _SCORE_H,
+        view,
+        proj,
+        renderer=pb.ER_TINY_RENDERER,
+        flags=pb.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
+    )
+    zbuf = np.asarray(buf, dtype=np.float64).reshape(_SCORE_H, _SCORE_W)
+    depth = FAR * NEAR / (FAR - (FAR - NEAR) * zbuf)
+    depth[zbuf >= 1.0 - 1e-7] = 0.0
+    f = (_SCORE_H / 2) / math.tan(math.radians(FOV_V_DEG) / 2)
+    intr = Intrinsics(_SCORE_W, _SCORE_H, f, f, _SCORE_W / 2, _SCORE_H / 2 - 0.5, 1000.0)
+    ang = np.degrees(np.arccos(np.clip(_normals_cos(depth, intr), 0.0, 1.0)))
+    keep = 1.0 - np.clip((ang - 70.0) / 12.0, 0.0, 1.0)  # camera._grazing_drop
+    lab = label_mask(world, np.asarray(seg, dtype=np.int64).reshape(_SCORE_H, _SCORE_W))
+    return np.array([float(keep[lab == 11 + k].sum()) for k in range(n_links)])
+
+
+def place_camera(world: World) -> KinectCamera:
+    """The Kinect above and behind the robot, looking at the object, far enough back that the
+    object's whole swept volume is in view (with a 3 % margin).
+
+    Among a few mounts behind the robot (``CAMERA_AZIMUTHS_DEG`` x ``CAMERA_HEIGHTS_M``), the one
+    that best sees the moving links while the arm holds the handle is chosen: the score is the
+    fewest pixels any moving link covers over a few joint states (``CAMERA_SCORE_FRACTIONS`` of
+    the range, arm on the handle by IK) in a low-resolution render. A car door opening towards
+    the robot turns edge-on to a camera straight behind it and the arm then hides what is left;
+    the chosen mount sees the panel through the whole opening. Deterministic (no noise, no
+    seed); the object and arm states are restored.
+    """
+    corners = world.swept_points()
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    target = 0.5 * (lo + hi)
+    dxy = target[:2] / max(float(np.linalg.norm(target[:2])), 1e-9)
+    base_az = math.atan2(-dxy[1], -dxy[0])
+    cams = []
+    for h in CAMERA_HEIGHTS_M:
+        for az in CAMERA_AZIMUTHS_DEG:
+            a = base_az + math.radians(az)
+            back = np.array([math.cos(a), math.sin(a), 0.0])
+            cams.append(_frame_camera(corners, target, np.array([0.0, 0.0, h]), back))
+    n = world.n_joints
+    if n == 0 or len(cams) == 1:
+        return cams[0]
+    saved_obj = world.object_state()[0]
+    saved_arm = world.arm_state()[0]
+    s_lo, s_hi = world.state_limits()
+    # the recorded frames span the first demonstration's opening: up to demo_fraction of the range
+    s_hi = s_lo + np.array([jp.demo_fraction for jp in world.spec.joints]) * (s_hi - s_lo)
+    scores = np.full(len(cams), np.inf)
+    try:
+        q_arm = None
+        for f in CAMERA_SCORE_FRACTIONS:
+            world.set_object_state(s_lo + f * (s_hi - s_lo))
+            try:
+                q_arm = world.ik_to_handle(0.0, q_arm)
+                world.set_arm(q_arm)
+            except Exception:  # noqa: BLE001 - an unreachable state scores without the arm
+                pass
+            for c, cam in enumerate(cams):
+                scores[c] = min(scores[c], float(_visible_link_pixels(world, cam, n).min()))
+    finally:
+        world.set_object_state(saved_obj)
+        world.set_arm(saved_arm)
+    # prefer the plain mount unless another sees clearly more (10 %)
+    best = int(np.argmax(scores))
+    if scores[best] <= 1.1 * scores[0]:
+        best = 0
+    return cams[best]
 
 
 def label_mask(world: World, seg: NDArray) -> NDArray[np.uint16]:

@@ -23,6 +23,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import InputError, VisionError
+from ..recognition import principal_extents
 from ..types import Skeleton
 from ..validation import check_points
 from ._threads import single_blas_thread
@@ -65,6 +66,8 @@ class SkeletonParams:
         Two grown lines closer than this many r meet (a link node).
     node_merge_factor : float
         Nodes closer than this many r are merged (Euclidean clustering).
+    plate_node_merge_factor : float
+        ... for plates (r is half the short side there).
     circle_refine : bool
         Move pipe lines onto the tube axis by a circle fit (see module docstring).
     """
@@ -83,6 +86,7 @@ class SkeletonParams:
     grow_gap_factor: float = 3.0
     meet_distance_factor: float = 3.0
     node_merge_factor: float = 2.0
+    plate_node_merge_factor: float = 0.3
     circle_refine: bool = True
 
     def __post_init__(self) -> None:
@@ -97,6 +101,7 @@ class SkeletonParams:
             "grow_gap_factor",
             "meet_distance_factor",
             "node_merge_factor",
+            "plate_node_merge_factor",
         ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0):
@@ -487,7 +492,10 @@ def extract_skeleton(
             entries.append((J, "link", li, tJ))
     pos = np.array([e[0] for e in entries])
     kinds = [e[1] for e in entries]
-    node_lab = _merge_nodes(pos, params.node_merge_factor * r, kinds)
+    # a plate's r is half its short side: 2 r would merge the two ends of a near-square plate's
+    # line into one node (its single line has no other line's nodes to merge with)
+    merge_r = (params.plate_node_merge_factor if plate else params.node_merge_factor) * r
+    node_lab = _merge_nodes(pos, merge_r, kinds)
     n_nodes = int(node_lab.max()) + 1
     nodes = np.zeros((n_nodes, 3))
     node_kinds = []
@@ -517,7 +525,7 @@ def extract_skeleton(
         edges=np.array(sorted(edges), dtype=np.int64).reshape(-1, 2),
         lines=np.array([ln.segment for ln in lines]).reshape(-1, 2, 3),
         plane_like=plate,
-        extent=np.asarray(vf.scale.extent, dtype=float),
+        extent=principal_extents(pts),
     )
     timings["topology"] = time.perf_counter() - t3
     timings["total"] = time.perf_counter() - t0

@@ -105,6 +105,13 @@ class FieldParams:
         Force the scale r [m] instead of estimating it.
     plane_like : bool or None
         Force the object class (None: decide from the normals).
+    compact_fraction : float
+        A cloud whose scale r is at least this fraction of its longest extent is a box or blob
+        (a drawer), treated as plate-like: one line along its long axis.
+    box_axis : {"front", "long"}
+        A box's line: along its second principal axis (a drawer's front, across its motion: both
+        ends move with the drawer and do not depend on how much of the static rails shows) or
+        its first (largest second moment).
     random_state : int
     """
 
@@ -127,6 +134,8 @@ class FieldParams:
     smoothing: str = "tensor"
     radius_m: float | None = None
     plane_like: bool | None = None
+    compact_fraction: float = 0.25
+    box_axis: str = "front"
     random_state: int = 0
 
     def __post_init__(self) -> None:
@@ -134,6 +143,8 @@ class FieldParams:
             raise InputError(f"Expected field method in {METHODS}, got {self.method!r}")
         if self.smoothing not in ("tensor", "vector"):
             raise InputError(f"Expected smoothing 'tensor' or 'vector', got {self.smoothing!r}")
+        if self.box_axis not in ("front", "long"):
+            raise InputError(f"Expected box_axis 'front' or 'long', got {self.box_axis!r}")
         if self.candidates not in CANDIDATES:
             raise InputError(f"Expected candidates in {CANDIDATES}, got {self.candidates!r}")
         for name in (
@@ -145,6 +156,7 @@ class FieldParams:
             "smooth_radius_factor",
             "spacing_factor",
             "plate_spacing_fraction",
+            "compact_fraction",
         ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0):
@@ -173,6 +185,9 @@ class ObjectScale:
         Principal axes of the cloud as rows, largest spread first.
     extent : ndarray, shape (3,)
         Ranges (0.5 to 99.5 percentile) along the principal axes [m], largest first.
+    compact : bool
+        A box or blob (r >= ``FieldParams.compact_fraction`` x the longest extent), handled as a
+        plate whose line is its principal axis of largest second moment.
     """
 
     radius_m: float
@@ -180,6 +195,7 @@ class ObjectScale:
     plane_fraction: float
     frame: NDArray[np.float64]
     extent: NDArray[np.float64]
+    compact: bool = False
 
 
 @dataclass(eq=False)
@@ -233,10 +249,12 @@ class VectorField:
 
 
 def estimate_normals(points: NDArray[np.float64], tree: cKDTree, k: int) -> NDArray[np.float64]:
-    """PCA surface normals from the k nearest neighbours, shape (n_points, 3) (sign arbitrary)."""
-    k = min(k, len(points))
+    """PCA surface normals from the k nearest neighbours (in the cloud ``tree`` indexes, by
+    default ``points`` itself), shape (n_points, 3) (sign arbitrary)."""
+    data = np.asarray(tree.data)
+    k = min(k, len(data))
     _, idx = tree.query(points, k=k, workers=1)
-    nb = points[idx]
+    nb = data[idx]
     nb = nb - nb.mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", nb, nb)
     _, vec = np.linalg.eigh(cov)
@@ -264,9 +282,11 @@ def estimate_scale(points: NDArray[np.float64], params: FieldParams | None = Non
     plate. This uses no surface normals, so depth noise and the Kinect's disparity steps (several
     mm at 1.5 m) barely bias it.
 
-    Plate-like when at least 25 % of the PCA normals lie within 20 degrees of the cloud's smallest
+    Plate-like when at least 12 % of the PCA normals lie within 20 degrees of the cloud's smallest
     principal axis, the cloud is thin (third extent <= 25 % of the second) and r is at least 20 %
-    of the second extent (an L of tubes in a plane is thin too, but narrow).
+    of the second extent (an L of tubes in a plane is thin too, but narrow); also when the cloud
+    is not thin and r is at least ``compact_fraction`` of the longest extent (a box such as a drawer: no tube
+    neighbourhood fits, and the whole cloud is one cross-section family as on a plate).
 
     Parameters
     ----------
@@ -292,17 +312,37 @@ def estimate_scale(points: NDArray[np.float64], params: FieldParams | None = Non
     # a plate's cross-section spans the object (r ~ half the second extent); an L or T of tubes
     # lying in a plane is thin as well but its r is a small fraction of its extent
     wide = r >= 0.2 * max(extent[1], 1e-9)
+    if params.radius_m is None and params.plane_like is None and thin and not wide:
+        # A plate seen at a grazing angle: the Kinect drops most of its panel's pixels while its
+        # thin frame bars stay dense, so the image-uniform sample the statistic relies on sees
+        # tubes. Redo it on a cloud evened out in 3D (a tube's r grows by ~20 % there: still
+        # narrow; a plate's comes back to its half short side).
+        even, _ = working_cloud(points, max(float(extent[1]), 1e-6) / 60.0, 3000)
+        if len(even) >= 50:
+            r_even = _multiscale_radius(even, extent, np.random.default_rng(params.random_state))
+            if r_even >= 0.2 * max(extent[1], 1e-9):
+                # the grazing panel's normals are noise at 12 neighbours of a sparse random
+                # sample; on the evened cloud they are fitted over a wider patch
+                sub_e = even[:: max(1, len(even) // 600)]
+                nrm_e = estimate_normals(sub_e, cKDTree(even), 3 * params.normal_neighbours)
+                pf_even = float(np.mean(np.abs(nrm_e @ frame[2]) >= np.cos(np.radians(20.0))))
+                plane_fraction = max(plane_fraction, pf_even)
+                r, wide = r_even, True
+    # a box or blob (a drawer): the cross-section is as wide as the object is long, so no tube
+    # neighbourhood of a few r fits in it; like a plate, its whole cloud is one cross-section
+    # family and its line runs along its long axis
+    compact = not thin and r >= params.compact_fraction * max(extent[0], 1e-9)
     plane_like = (
         params.plane_like
         if params.plane_like is not None
-        else bool(plane_fraction >= 0.25 and thin and wide)
+        else bool((plane_fraction >= 0.12 and thin and wide) or compact)
     )
     if not (np.isfinite(r) and r > 0):
         raise VisionError(
             f"Cannot find the object's scale: the cloud of {n} points has principal extents "
             f"{np.round(extent, 4).tolist()} m; it may be a single point or a line of points"
         )
-    return ObjectScale(r, plane_like, plane_fraction, frame, extent)
+    return ObjectScale(r, plane_like, plane_fraction, frame, extent, bool(compact and plane_like))
 
 
 def _multiscale_radius(
@@ -657,6 +697,58 @@ def plate_axis(
     return cut
 
 
+def level_axis(
+    axis: NDArray[np.float64], base_normal: NDArray[np.float64], max_angle_deg: float = 35.0
+) -> NDArray[np.float64]:
+    """Project an axis onto the supporting plane when it is within ``max_angle_deg`` of it (a
+    box's principal axes tilt by a few degrees with what part of it is seen)."""
+    b = base_normal / max(np.linalg.norm(base_normal), 1e-12)
+    flat = axis - float(axis @ b) * b
+    nf = float(np.linalg.norm(flat))
+    if nf >= np.cos(np.radians(max_angle_deg)):
+        return flat / nf
+    return axis
+
+
+def align_plate_axis(
+    axis: NDArray[np.float64],
+    plate_normal: NDArray[np.float64],
+    base_normal: NDArray[np.float64],
+    max_angle_deg: float = 35.0,
+    min_tilt_deg: float = 30.0,
+) -> NDArray[np.float64]:
+    """Snap a plate's axis onto the plate's level direction (parallel to the supporting plane)
+    or onto its steepest direction, whichever is within ``max_angle_deg``.
+
+    A door panel seen past the arm, at a grazing angle, loses part of its outline, and its
+    min-inlier cut (or bounding rectangle) tilts by up to ~25 degrees from frame to frame; the
+    node traces then wobble on the panel. Doors, lids and drawer fronts are built level with the
+    floor, so the level and steepest in-plate directions are the plate's medial axes. Plates
+    within ``min_tilt_deg`` of the supporting plane (a table top: every in-plate direction is
+    level) keep their axis.
+
+    Parameters
+    ----------
+    axis, plate_normal, base_normal : ndarray, shape (3,)
+
+    Returns
+    -------
+    axis : ndarray, shape (3,)
+    """
+    n = plate_normal / np.linalg.norm(plate_normal)
+    b = base_normal / max(np.linalg.norm(base_normal), 1e-12)
+    level = np.cross(n, b)
+    s = float(np.linalg.norm(level))
+    if s < np.sin(np.radians(min_tilt_deg)):
+        return axis
+    level /= s
+    steep = np.cross(level, n)
+    best = max((level, steep), key=lambda e: abs(float(e @ axis)))
+    if abs(float(best @ axis)) >= np.cos(np.radians(max_angle_deg)):
+        return best * (1.0 if float(best @ axis) >= 0 else -1.0)
+    return axis
+
+
 def _min_area_rectangle_axis(
     points: NDArray[np.float64], frame: NDArray[np.float64]
 ) -> NDArray[np.float64] | None:
@@ -841,6 +933,12 @@ def compute_vector_field(
     tm["scale"] = t1 - t0
     spacing = (params.plate_spacing_fraction if scale.plane_like else params.spacing_factor) * r
     W, spacing = working_cloud(pts, spacing, params.max_points)
+    if not scale.plane_like and params.plane_like is None and len(W) < 100:
+        # r is so large for a pipe that its neighbourhoods hold the whole cloud: a box seen
+        # from one side (a drawer mostly hidden by the arm). Handle it as a box.
+        scale.plane_like, scale.compact = True, True
+        spacing = params.plate_spacing_fraction * r
+        W, spacing = working_cloud(pts, spacing, params.max_points)
     if len(W) < 10:
         raise VisionError(f"The working cloud has only {len(W)} points; the object is too small")
     tree = cKDTree(W)
@@ -875,8 +973,20 @@ def compute_vector_field(
     tm["cutting_planes"] = t4 - t3
     sigma = (params.plate_sigma_factor if scale.plane_like else params.sigma_factor) * r
     d_s = params.smooth_radius_factor * sigma
-    if scale.plane_like and params.method == "cutting_plane":
-        sm = np.broadcast_to(plate_axis(W, scale, params), W.shape).copy()
+    if scale.compact:
+        # a box (drawer): near-square faces make the min-inlier cut flip between its sides from
+        # frame to frame; its axis of largest second moment (of the evenly spaced working cloud)
+        # is stable and runs along its long side
+        axis = scale.frame[1 if params.box_axis == "front" else 0]
+        if base_normal is not None:
+            axis = level_axis(axis, np.asarray(base_normal, float))
+        sm = np.broadcast_to(axis, W.shape).copy()
+        coh = np.ones(len(W))
+    elif scale.plane_like and params.method == "cutting_plane":
+        axis = plate_axis(W, scale, params)
+        if base_normal is not None:
+            axis = align_plate_axis(axis, scale.frame[2], np.asarray(base_normal, float))
+        sm = np.broadcast_to(axis, W.shape).copy()
         coh = np.ones(len(W))
     else:
         nb_s = None if nb is None else Neighbours.query(tree_s, S, d_s, params.max_neighbours // 2)
