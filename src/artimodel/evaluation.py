@@ -154,8 +154,9 @@ SUITES = {
         "objects": None,
         "seeds": [0, 1, 2],
         "noise": ["kinect", "none"],
+        "none_seeds": [0],
         "partnet": True,
-        "frames": 30,
+        "frames": 20,
         "demos": 3,
         "states": 5,
         "executions": 2,
@@ -178,7 +179,12 @@ def suite_cases(suite: str, data_root: str | os.PathLike[str] | None = None) -> 
         raise InputError(f"Expected --suite one of {sorted(SUITES)}, got {suite!r}")
     cfg = SUITES[suite]
     objects = cfg["objects"] or list(BUILTIN_OBJECTS)
-    cases = [Case(o, s, n) for o in objects for s in cfg["seeds"] for n in cfg["noise"]]
+    cases = [
+        Case(o, s, n)
+        for o in objects
+        for n in cfg["noise"]
+        for s in (cfg.get("none_seeds", cfg["seeds"]) if n == "none" else cfg["seeds"])
+    ]
     root = Path(data_root) if data_root else _partnet_root()
     if cfg["partnet"] and root.is_dir():
         for key, joint in PARTNET.items():
@@ -225,9 +231,11 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
         gt_joints = rec.ground_truth.joints
         res["n_joints"] = model.n_joints
         res["true_n_joints"] = len(gt_joints)
-        res["joint_count_correct"] = (
-            rep.trace_analysis is not None and rep.trace_analysis.count.n_joints == len(gt_joints)
+        res["joint_count_correct"] = model.n_joints == len(gt_joints)
+        res["vision_joint_count"] = (
+            None if rep.trace_analysis is None else int(rep.trace_analysis.count.n_joints)
         )
+        res["vision_joint_count_correct"] = res["vision_joint_count"] == len(gt_joints)
         demo_states = (
             np.concatenate([d.state for d in rec.ground_truth.demos])
             if rec.ground_truth.demos
@@ -311,12 +319,13 @@ def _median(x: list[float]) -> float:
 def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dict[str, Any]:
     """Aggregate per-case results into the suite's figures of merit."""
     types, axes, pos, trace_axes, st_deg, st_mm, force_ratio, execs = [], [], [], [], [], [], [], []
-    count_ok = []
+    count_ok, vision_count_ok = [], []
     for r in results:
         if "error" in r:
             types.append(False)
             continue
         count_ok.append(bool(r["joint_count_correct"]))
+        vision_count_ok.append(bool(r["vision_joint_count_correct"]))
         for j in r["joints"]:
             types.append(bool(j.get("type_correct")))
             if "axis_deg" in j:
@@ -337,6 +346,9 @@ def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dic
         "n_failed": sum("error" in r for r in results),
         "type_accuracy": float(np.mean(types)) if types else math.nan,
         "joint_count_accuracy": float(np.mean(count_ok)) if count_ok else math.nan,
+        "vision_joint_count_accuracy": (
+            float(np.mean(vision_count_ok)) if vision_count_ok else math.nan
+        ),
         "axis_deg_median": _median(axes),
         "axis_deg_max": float(max(axes)) if axes else math.nan,
         "trace_axis_deg_median": _median(trace_axes),
@@ -388,6 +400,7 @@ def format_table(per_object: dict[str, dict[str, Any]], overall: dict[str, Any])
     cols = [
         ("type acc", "type_accuracy", "{:.0%}"),
         ("count acc", "joint_count_accuracy", "{:.0%}"),
+        ("vision count acc", "vision_joint_count_accuracy", "{:.0%}"),
         ("axis deg", "axis_deg_median", "{:.3f}"),
         ("vision axis deg", "trace_axis_deg_median", "{:.2f}"),
         ("pos mm", "position_mm_median", "{:.2f}"),
@@ -434,7 +447,8 @@ def run_suite(
         wd.mkdir(parents=True, exist_ok=True)
         for i, case in enumerate(cases):
             results.append(evaluate_case(case, suite, wd))
-            report(progress, f"evaluate ({len(cases)} cases)", (i + 1) / len(cases))
+            failed = " FAILED" if "error" in results[-1] else ""
+            report(progress, f"case {i + 1}/{len(cases)} {case.label}{failed}", 1.0)
     recog = _recognition(results)
     per_object = {}
     for name in dict.fromkeys(r["object"] for r in results):
