@@ -26,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
+from artimodel.errors import VisionError
 from artimodel.geometry import axis_angle_error
 from artimodel.io.recording import load_recording
 from artimodel.kinematics import analyse_traces, track_nodes
-from artimodel.errors import VisionError
 from artimodel.pipeline import FrameObservation, observe, robot_pose_for_frame
 from artimodel.sim import simulate_recording
 
@@ -115,12 +115,15 @@ def main() -> None:
                 flush=True,
             )
     good = sum(
-        r["n_ok"] == r["n"] and r["joints"] == r["expected"] and (r["n_topologies"] == 1 or
-                                                                   r["expected"] > 1)
+        r["n_ok"] == r["n"]
+        and r["joints"] == r["expected"]
+        and (r["n_topologies"] == 1 or r["expected"] > 1)
         for r in rows
     )
-    print(f"\n{good}/{len(rows)} object x seed rows pass (all frames skeleton, one topology for "
-          "single-joint objects, right joint count)")
+    print(
+        f"\n{good}/{len(rows)} object x seed rows pass (all frames skeleton, one topology for "
+        "single-joint objects, right joint count)"
+    )
 
 
 if __name__ == "__main__":

@@ -104,7 +104,7 @@ def force_rmse_per_phase(model: ArticulatedModel, recording) -> dict[str, dict[s
     out = {}
     for phase in PHASES:
         errs, peak = [], 0.0
-        for demo, truth in zip(recording.demos, gt.demos):
+        for demo, truth in zip(recording.demos, gt.demos, strict=False):
             s = joint_state_from_points(joint, demo.position)
             lab = label_phases(s, direction=policy.open_sign)
             m = lab == (1 if phase == "open" else -1)
@@ -284,7 +284,7 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
             e = np.vstack(errs)
             units = [j.unit for j in gt_joints]
             res["state_errors"] = [
-                [float(_state_scale(u)[0] * x) for x, u in zip(row, units)] for row in e
+                [float(_state_scale(u)[0] * x) for x, u in zip(row, units, strict=False)] for row in e
             ]
         res["recognition_skeletons"] = recog_frames
         # execution through the arm from random initial states
@@ -336,7 +336,7 @@ def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dic
             trace_axes.append(r["trace_joint"]["axis_deg"])
         units = ["rad" if j.get("true_type") == "revolute" else "m" for j in r["joints"]]
         for row in r.get("state_errors", []):
-            for x, u in zip(row, units):
+            for x, u in zip(row, units, strict=False):
                 (st_deg if u == "rad" else st_mm).append(x)
         for ph in r.get("force", {}).values():
             force_ratio.append(ph["ratio"])
@@ -421,7 +421,7 @@ def format_table(per_object: dict[str, dict[str, Any]], overall: dict[str, Any])
             )
         rows.append(row)
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
-    line = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
+    line = lambda r: "| " + " | ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)) + " |"  # noqa: E731
     sep = "|" + "|".join("-" * (w + 2) for w in widths) + "|"
     return "\n".join([line(head), sep, *[line(r) for r in rows]])
 

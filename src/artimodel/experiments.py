@@ -59,7 +59,9 @@ def _model_one(name: str, out: Path, seed: int, frames: int, demos: int, store, 
 
     t0 = time.perf_counter()
     (out / "recordings").mkdir(parents=True, exist_ok=True)
-    rec_dir = simulate_recording(name, out / "recordings" / name, frames=frames, demos=demos, seed=seed)
+    rec_dir = simulate_recording(
+        name, out / "recordings" / name, frames=frames, demos=demos, seed=seed
+    )
     t_sim = time.perf_counter() - t0
     rec = load_recording(rec_dir)
     model, rep = build_model(rec, name=name, params=BuildParams(random_state=seed))
@@ -148,7 +150,9 @@ def run_demo(
         atomic_write_json(out / "car_door_model.json", model.to_dict())
         gt = rec.ground_truth.joints[0]
         demo_states = np.concatenate([d.state[:, 0] for d in rec.ground_truth.demos])
-        jerr = joint_errors(model.joints[0], gt, (float(demo_states.min()), float(demo_states.max())))
+        jerr = joint_errors(
+            model.joints[0], gt, (float(demo_states.min()), float(demo_states.max()))
+        )
         count = rep.trace_analysis.count if rep.trace_analysis is not None else None
         summary["car_door"] = {
             "joint": model.joints[0].to_dict(),
@@ -169,18 +173,22 @@ def run_demo(
         for name in DEMO_OBJECTS:
             report(progress, f"model {name}", 0.0)
             try:
-                o_rec, o_model, o_rep = _model_one(name, out, seed, other_frames, 3, store, progress)
+                o_rec, o_model, o_rep = _model_one(
+                    name, out, seed, other_frames, 3, store, progress
+                )
             except ArtimodelError as exc:  # one object failing to model must not hide the rest
                 others[name] = {"error": f"{type(exc).__name__}: {exc}"}
                 report(progress, f"model {name} FAILED", 1.0)
                 continue
-            o_count = o_rep.trace_analysis.count.n_joints if o_rep.trace_analysis is not None else None
+            o_count = (
+                o_rep.trace_analysis.count.n_joints if o_rep.trace_analysis is not None else None
+            )
             entry = {
                 "n_joints": o_model.n_joints,
                 "true_n_joints": len(o_rec.ground_truth.joints),
                 "joint_count": o_count,
                 "joints": [
-                    joint_errors(j, g) for j, g in zip(o_model.joints, o_rec.ground_truth.joints)
+                    joint_errors(j, g) for j, g in zip(o_model.joints, o_rec.ground_truth.joints, strict=False)
                 ],
                 "timings_s": o_rep.timings,
             }
@@ -206,7 +214,8 @@ def run_demo(
             "ranking": rec_result["ranking"],
             "estimated_state_deg": _deg(rec_result["state"][0]) if rec_result["state"] else None,
             "state_error_deg": abs(_deg(rec_result["state"][0]) - initial_deg)
-            if rec_result["state"] else None,
+            if rec_result["state"]
+            else None,
             "recognition_seconds": t_recog,
             **{k: v for k, v in ep.summary().items() if k not in ("unit",)},
             "open_target_deg": _deg(ep.open_target),
@@ -228,21 +237,41 @@ def run_demo(
             )
             if p_obs[k3].skeleton_result is not None:
                 plot_skeleton_panels(
-                    p_obs[k3].skeleton_result, out / "fig3_phone_arm_skeletonization.png",
-                    object_points=p_obs[k3].points, title="phone arm",
+                    p_obs[k3].skeleton_result,
+                    out / "fig3_phone_arm_skeletonization.png",
+                    object_points=p_obs[k3].points,
+                    title="phone arm",
                 )
-            plot_joint_count(phone[2].traces, estimate_joint_count(phone[2].traces),
-                             path=out / "fig4_phone_arm_node_traces.png")
+            plot_joint_count(
+                phone[2].traces,
+                estimate_joint_count(phone[2].traces),
+                path=out / "fig4_phone_arm_node_traces.png",
+            )
         c_obs = rep.observations
         k5 = next(k for k, o in enumerate(c_obs) if o.skeleton is not None)
-        plot_skeleton_panels(c_obs[k5].skeleton_result, out / "fig5_car_door_skeletonization.png",
-                             object_points=c_obs[k5].points, title="car door")
-        plot_joint_count(rep.traces, estimate_joint_count(rep.traces),
-                         path=out / "fig5d_car_door_node_traces.png")
-        plot_joint_states([d.t for d in rec.demos], rep.demo_states, unit="rad",
-                          path=out / "fig6_joint_states.png")
-        plot_force_policy(model.force_policy, rep.demo_states, [d.force for d in rec.demos],
-                          path=out / "fig7_force_policy.png")
+        plot_skeleton_panels(
+            c_obs[k5].skeleton_result,
+            out / "fig5_car_door_skeletonization.png",
+            object_points=c_obs[k5].points,
+            title="car door",
+        )
+        plot_joint_count(
+            rep.traces,
+            estimate_joint_count(rep.traces),
+            path=out / "fig5d_car_door_node_traces.png",
+        )
+        plot_joint_states(
+            [d.t for d in rec.demos],
+            rep.demo_states,
+            unit="rad",
+            path=out / "fig6_joint_states.png",
+        )
+        plot_force_policy(
+            model.force_policy,
+            rep.demo_states,
+            [d.force for d in rec.demos],
+            path=out / "fig7_force_policy.png",
+        )
         plot_profile(ep.profile, path=out / "fig8_generalised_profile.png")
         _plot_execution(ep, out / "fig8b_execution.png")
         import matplotlib.pyplot as plt
@@ -278,10 +307,22 @@ def write_report_html(summary: dict[str, Any]) -> str:
     car = summary.get("car_door", {})
     rows = [
         ("Recognised as", ep.get("recognised_as"), "car_door"),
-        ("Estimated initial angle [deg]", ep.get("estimated_state_deg"), ep.get("initial_state_deg")),
+        (
+            "Estimated initial angle [deg]",
+            ep.get("estimated_state_deg"),
+            ep.get("initial_state_deg"),
+        ),
         ("State error [deg]", ep.get("state_error_deg"), "<= 1"),
-        ("Reached open limit", ep.get("reached_open"), f"within 2 deg of {_fmt(ep.get('open_target_deg'))}"),
-        ("Reached closed limit", ep.get("reached_closed"), f"within 2 deg of {_fmt(ep.get('closed_target_deg'))}"),
+        (
+            "Reached open limit",
+            ep.get("reached_open"),
+            f"within 2 deg of {_fmt(ep.get('open_target_deg'))}",
+        ),
+        (
+            "Reached closed limit",
+            ep.get("reached_closed"),
+            f"within 2 deg of {_fmt(ep.get('closed_target_deg'))}",
+        ),
         ("Joint type", car.get("errors", {}).get("type"), car.get("errors", {}).get("true_type")),
         ("Axis error [deg]", car.get("errors", {}).get("axis_deg"), "0"),
         ("Axis position error [mm]", car.get("errors", {}).get("position_mm"), "0"),
@@ -290,7 +331,8 @@ def write_report_html(summary: dict[str, Any]) -> str:
         ("Force RMSE per phase", car.get("force_rmse"), "vs ground-truth required force"),
     ]
     table = "\n".join(
-        f"<tr><td>{html.escape(a)}</td><td>{_fmt(b)}</td><td>{_fmt(c)}</td></tr>" for a, b, c in rows
+        f"<tr><td>{html.escape(a)}</td><td>{_fmt(b)}</td><td>{_fmt(c)}</td></tr>"
+        for a, b, c in rows
     )
     figs = "\n".join(
         f'<figure><img src="{html.escape(name)}" alt="{html.escape(name)}">'

@@ -267,7 +267,7 @@ def build_model(
         rep.observations.append(obs)
         report(progress, "skeletons", (k + 1) / len(idx))
     rep.timings["vision"] = time.perf_counter() - t0
-    failed = [int(i) for i, o in zip(idx, rep.observations) if o.skeleton is None]
+    failed = [int(i) for i, o in zip(idx, rep.observations, strict=False) if o.skeleton is None]
     if failed:
         rep.notes.append(f"no skeleton in frames {failed}")
     good = [o for o in rep.observations if o.skeleton is not None]

@@ -58,7 +58,14 @@ def _model_format_errors(where: str):
                 raise
             except InputError as exc:
                 raise ModelFormatError(f"Invalid {where}: {exc}") from exc
-            except (TypeError, ValueError, KeyError, AttributeError, IndexError, OverflowError) as exc:
+            except (
+                TypeError,
+                ValueError,
+                KeyError,
+                AttributeError,
+                IndexError,
+                OverflowError,
+            ) as exc:
                 raise ModelFormatError(
                     f"Invalid {where}: a field has the wrong type or shape ({type(exc).__name__}: "
                     f"{exc}); see docs/formats.md for the layout"

@@ -11,8 +11,20 @@ def test_every_command_is_registered():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
     assert set(COMMANDS) <= set(sub.choices)
-    for name in ("simulate", "skeleton", "fit-trajectory", "model", "recognize", "plan", "execute",
-                 "export-urdf", "store", "evaluate", "import-bag", "demo"):
+    for name in (
+        "simulate",
+        "skeleton",
+        "fit-trajectory",
+        "model",
+        "recognize",
+        "plan",
+        "execute",
+        "export-urdf",
+        "store",
+        "evaluate",
+        "import-bag",
+        "demo",
+    ):
         assert name in sub.choices
 
 

@@ -7,7 +7,9 @@ import pytest
 
 @pytest.fixture(scope="session")
 def car_door_recording(tmp_path_factory):
-    pytest.importorskip("pybullet", reason="the simulator needs pybullet (pip install 'artimodel[sim]')")
+    pytest.importorskip(
+        "pybullet", reason="the simulator needs pybullet (pip install 'artimodel[sim]')"
+    )
     from artimodel.io import load_recording
     from artimodel.sim import simulate_recording
 

@@ -12,15 +12,20 @@ NAME = "evaluate"
 
 def register(subparsers, parents) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
-        NAME, parents=parents, help="accuracy of every stage against simulator ground truth",
+        NAME,
+        parents=parents,
+        help="accuracy of every stage against simulator ground truth",
         description="Simulate, model and test objects x seeds x noise levels; print the table of "
         "joint type accuracy, axis angle and position error, joint state error, force RMSE per "
         "phase, execution success, recognition top-1 and time per stage.",
     )
     p.add_argument("--suite", choices=("quick", "standard"), default="quick")
     p.add_argument("--out", required=True, metavar="RESULTS_JSON")
-    p.add_argument("--data", metavar="DIR", help="PartNet-Mobility folder (default ../shared/data/"
-                   "partnet-mobility beside the project)")
+    p.add_argument(
+        "--data",
+        metavar="DIR",
+        help="PartNet-Mobility folder (default ../shared/data/partnet-mobility beside the project)",
+    )
     p.add_argument("--workdir", metavar="DIR", help="keep the simulated recordings here")
     return p
 
@@ -30,8 +35,12 @@ def run(args) -> Output:
     from ..io import atomic_write_json
     from ..progress import StderrProgress
 
-    res = run_suite(args.suite, workdir=args.workdir, data_root=args.data,
-                    progress=StderrProgress(enabled=not args.quiet))
+    res = run_suite(
+        args.suite,
+        workdir=args.workdir,
+        data_root=args.data,
+        progress=StderrProgress(enabled=not args.quiet),
+    )
     atomic_write_json(args.out, to_jsonable(res))
     stages = ", ".join(f"{k} {v:.2f}s" for k, v in res["stage_seconds"].items())
     text = f"{res['table']}\n\nmedian time per stage: {stages}\nwrote {args.out}"

@@ -44,7 +44,11 @@ def run(args) -> Output:
     finally:
         store.close()
     result = plan(
-        model, frame.points, goal=args.goal, robot=frame.robot, n_points=args.points,
+        model,
+        frame.points,
+        goal=args.goal,
+        robot=frame.robot,
+        n_points=args.points,
         view_point=frame.meta.T_cam2world[:3, 3],
     )
     cols, table = result.profile.to_table()

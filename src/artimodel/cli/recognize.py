@@ -57,7 +57,7 @@ def recognize_frame(store, points, robot=None, view_point=None) -> dict:
         "state_deg": None
         if state is None
         else [
-            math.degrees(float(x)) if j.unit == "rad" else None for x, j in zip(state, model.joints)
+            math.degrees(float(x)) if j.unit == "rad" else None for x, j in zip(state, model.joints, strict=False)
         ],
         "skeleton": {
             "n_lines": len(obs.skeleton.lines),
@@ -79,7 +79,7 @@ def run(args) -> Output:
         store.close()
     lines = [f"recognised {data['name']!r} (score {data['score']:.3f})"]
     if data["state"] is not None:
-        for x, u, deg in zip(data["state"], data["units"], data["state_deg"]):
+        for x, u, deg in zip(data["state"], data["units"], data["state_deg"], strict=False):
             lines.append(
                 f"  joint state {x:.4f} {u}" + (f" ({deg:.2f} deg)" if deg is not None else "")
             )
