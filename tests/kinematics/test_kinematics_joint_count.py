@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from _kinsynth import two_link_traces
+from _kinsynth import two_link_traces, unit
 
 from artimodel.errors import KinematicsError
 from artimodel.geometry import axis_angle_error, line_to_line_distance, rotate_about_line
@@ -16,6 +16,7 @@ from artimodel.kinematics import (
     estimate_joint_count,
     fit_joints_from_traces,
 )
+from artimodel.kinematics.joint_count import motion_agreement
 from artimodel.types import JointType
 
 
@@ -106,3 +107,125 @@ def test_child_seen_only_while_parent_rests_gets_the_right_parent():
     (a1, o1) = truth[1]
     assert math.degrees(axis_angle_error(a1, an.joints[1].axis)) < 5.0
     assert line_to_line_distance(a1, o1, an.joints[1].axis, an.joints[1].origin) < 0.02
+
+
+# --- several skeleton nodes on one link: nodes slide along the link from frame to frame --------
+
+
+def _cos_profile(n, travel):
+    return travel * 0.5 * (1 - np.cos(np.linspace(0, np.pi, n)))
+
+
+def _sliding_drawer(rng, n_frames=20, travel=0.35, slide_m=0.05, along_slide=True):
+    """Two nodes of one drawer, each sliding independently by +-slide_m along the drawer line
+    (the slide direction, or the front edge across it) every frame; 2 mm noise."""
+    d = unit(rng.normal(size=3))
+    front = unit(np.cross(d, rng.normal(size=3)))
+    line = d if along_slide else front
+    start = rng.uniform(-1, 1, 3)
+    nodes = np.array([start, start + 0.4 * front + 0.1 * d])
+    s = _cos_profile(n_frames, travel)
+    tr = nodes[None] + s[:, None, None] * d
+    tr = tr + rng.uniform(-slide_m, slide_m, size=(n_frames, 2, 1)) * line
+    return tr + rng.normal(scale=0.002, size=tr.shape), d
+
+
+@pytest.mark.parametrize(("along_slide", "slide_m"), [(True, 0.05), (False, 0.02)])
+def test_two_sliding_nodes_on_one_drawer_are_one_joint(along_slide, slide_m):
+    # +-5 cm along the slide: before the same-joint rule, 3 of these 4 seeds gave 2 joints
+    for seed in range(4):
+        traces, d = _sliding_drawer(
+            np.random.default_rng(seed), along_slide=along_slide, slide_m=slide_m
+        )
+        an = analyse_traces(traces)
+        assert an.count.n_joints == 1, (seed, [j.type for j in an.joints])
+        assert an.joints[0].type is JointType.PRISMATIC
+        assert sorted(an.links[0].tolist()) == [0, 1]
+        assert math.degrees(axis_angle_error(d, an.joints[0].axis)) < 5.0
+
+
+def test_two_drawers_opened_one_after_the_other_stay_two_joints():
+    # parallel slides of one cabinet, the second opened when the first has stopped: the axes agree
+    # but the motions do not (motion_agreement ~0), so they are two joints
+    rng = np.random.default_rng(3)
+    d = unit([1.0, 0.2, 0.0])
+    n = 30
+    s = np.column_stack(
+        [np.r_[_cos_profile(15, 0.3), np.full(15, 0.3)], np.r_[np.zeros(15), _cos_profile(15, 0.3)]]
+    )
+    base = np.array([[0.0, 0.0, 0.0], [0.0, 0.5, 0.0]])
+    drawers = np.array([[0.0, 0.0, 0.5], [0.0, 0.5, 0.5], [0.0, 0.0, 0.2], [0.0, 0.5, 0.2]])
+    link = [0, 0, 1, 1]
+    tr = np.zeros((n, 6, 3))
+    tr[:, :2] = base
+    for i, p in enumerate(drawers):
+        tr[:, 2 + i] = p + (s[:, link[i], None] + rng.uniform(-0.05, 0.05, (n, 1))) * d
+    tr += rng.normal(scale=0.002, size=tr.shape)
+    an = analyse_traces(tr)
+    assert an.count.n_joints == 2
+    assert [j.type for j in an.joints] == [JointType.PRISMATIC] * 2
+    assert sorted(sorted(x.tolist()) for x in an.links) == [[2, 3], [4, 5]]
+    # the motion agreement is what keeps them apart (same type, parallel axes)
+    assert analyse_traces(tr, merge_agreement=-1.0).count.n_joints == 1
+
+
+def _parallel_chain(rng, n_frames=20, slide_m=0.02):
+    """Two-link arm with parallel vertical axes 0.36 m apart (as phone_arm): joint 0 moves, then
+    joint 1; nodes slide by +-slide_m along their link. Nodes: 0 base (on axis 0), 1 elbow (on
+    axis 1), 2 mid link 1, 3 mid link 2, 4 tip."""
+    a = np.array([0.0, 0.0, 1.0])
+    o0 = np.array([1.0, -0.2, 0.45])
+    o1 = o0 + np.array([0.0, 0.36, 0.0])
+    e = unit(o1 - o0)
+    nodes0 = np.array([o0, o1, o0 + 0.18 * e, o1 + 0.15 * e, o1 + 0.3 * e + [0, 0, 0.03]])
+    link_dir = [a, e, e, e, e]
+    half = n_frames // 2
+    s0 = np.r_[_cos_profile(half, np.radians(70)), np.full(n_frames - half, np.radians(70))]
+    s1 = np.r_[np.zeros(half), _cos_profile(n_frames - half, np.radians(70))]
+    traces = np.zeros((n_frames, 5, 3))
+    for f in range(n_frames):
+        p = nodes0 + rng.uniform(-slide_m, slide_m, (5, 1)) * np.array(link_dir)
+        p[1] = nodes0[1]  # the elbow node stays on axis 1
+        p[3:] = rotate_about_line(p[3:], a, o1, s1[f])
+        p[1:] = rotate_about_line(p[1:], a, o0, s0[f])
+        traces[f] = p
+    traces += rng.normal(scale=0.002, size=traces.shape)
+    return traces, [(a, o0), (a, o1)]
+
+
+def test_chain_with_parallel_axes_is_two_joints():
+    for seed in range(4):
+        traces, truth = _parallel_chain(np.random.default_rng(seed))
+        an = analyse_traces(traces)
+        assert an.count.n_joints == 2, seed
+        assert [j.type for j in an.joints] == [JointType.REVOLUTE] * 2
+        assert [j.parent for j in an.joints] == [-1, 0]
+        for j, (a, o) in zip(an.joints, truth, strict=True):
+            assert math.degrees(axis_angle_error(a, j.axis)) < 4.0
+            # the other joint's axis line is 0.36 m away; nodes slide by +-2 cm
+            assert line_to_line_distance(a, o, j.axis, j.origin) < 0.06
+
+
+def test_motion_agreement_is_scale_free_and_separates_sequential_motion():
+    s = _cos_profile(30, 1.0)
+    rng = np.random.default_rng(0)
+    noisy = 0.6 * s + rng.uniform(-0.1, 0.1, 30)  # scaled travel, sliding noise
+    assert motion_agreement(s, noisy) > 0.8
+    assert motion_agreement(s, 1000.0 * noisy) == pytest.approx(motion_agreement(s, noisy))
+    first = np.r_[_cos_profile(15, 1.0), np.ones(15)]
+    second = np.r_[np.zeros(15), _cos_profile(15, 1.0)]
+    assert motion_agreement(first, second) < 0.2
+    assert math.isnan(motion_agreement(s, np.zeros(30)))  # one does not move
+    assert math.isnan(motion_agreement(s[:3], s[:3]))  # too few frames
+
+
+def test_node_sliding_along_a_hinge_line_is_not_a_joint():
+    # as phone_arm seed 1: a skeleton node on the hinge jumps 0.2 m along it halfway through;
+    # a link cannot slide along a revolute axis, so it goes to the base, not to a joint of its own
+    traces = _door_traces(seed=2, n_frames=30)
+    hinge = np.zeros((30, 1, 3))
+    hinge[:, 0, 2] = np.where(np.arange(30) < 14, 0.2, 0.4)
+    hinge += np.random.default_rng(5).normal(scale=0.003, size=hinge.shape)
+    an = analyse_traces(np.concatenate([traces, hinge], axis=1))
+    assert an.count.n_joints == 1
+    assert 5 in an.count.static.tolist()

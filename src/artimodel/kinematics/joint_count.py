@@ -20,7 +20,11 @@ object's size:
    to the base or to a joint already found, one joint explains best (RMS residual of 80 % of its
    samples / its travel, at most ``max_rel_residual``; the track must travel at least ``rel_tol``
    of the extent) gives the next joint; every remaining track that becomes static once that joint
-   and its ancestors are undone belongs to the same link.
+   and its ancestors are undone belongs to the same link. Skeleton nodes slide along their link
+   from frame to frame (several cm), so a track is also put on the link of a joint found earlier
+   when that joint explains its motion (same type and axis, same axis line, states that agree in
+   time: :func:`motion_agreement`), and a track on a found revolute axis line goes to the parent
+   link (see :func:`analyse_traces`).
 4. The number of joints is the number of links peeled: 1 is single-joint, more is multi-joint (the
    paper's "future work"), 0 means nothing moves.
 
@@ -40,7 +44,12 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
 from ..errors import KinematicsError
-from ..geometry import joint_state_from_points, move_along_joint
+from ..geometry import (
+    axis_angle_error,
+    joint_state_from_points,
+    line_to_line_distance,
+    move_along_joint,
+)
 from ..types import Joint, JointType
 from .joints import JointFit, fit_joint
 
@@ -51,6 +60,7 @@ __all__ = [
     "TraceAnalysis",
     "analyse_traces",
     "path_score",
+    "motion_agreement",
 ]
 
 
@@ -316,6 +326,126 @@ def _track_states(joint: Joint, p: NDArray) -> tuple[NDArray, float]:
     return s, w
 
 
+def _fill_nan(s: NDArray) -> NDArray:
+    """Linear interpolation over NaN (held constant beyond the ends); all-NaN stays NaN."""
+    good = np.isfinite(s)
+    if good.sum() < 2:
+        return s.copy()
+    x = np.arange(len(s))
+    return np.interp(x, x[good], s[good])
+
+
+def motion_agreement(s_a: ArrayLike, s_b: ArrayLike) -> float:
+    """Agreement of two joint-state sequences in time: cosine similarity of their displacements
+    over a lag of a third of the shared frames, in [-1, 1].
+
+    Two tracks on one link move when the link moves and rest when it rests, so their
+    displacement profiles are proportional (cosine 1) up to what node-sliding noise adds frame
+    to frame: over a lag of ``n / 3`` frames the motion outweighs that noise (frame-to-frame
+    increments would not: nodes jump by more than the link moves between two frames). Two joints
+    moved one after the other have nearly disjoint profiles (cosine ~0.1). Dimensionless and
+    independent of the amplitude (a node that slides along its link may show a scaled travel).
+    Frames missing in either sequence are interpolated; NaN when fewer than 4 frames are shared
+    or one sequence does not move.
+    """
+    a, b = np.asarray(s_a, dtype=np.float64), np.asarray(s_b, dtype=np.float64)
+    both = np.isfinite(a) & np.isfinite(b)
+    if both.sum() < 4:
+        return math.nan
+    lo, hi = np.nonzero(both)[0][[0, -1]]
+    a, b = _fill_nan(a)[lo : hi + 1], _fill_nan(b)[lo : hi + 1]
+    lag = max(1, len(a) // 3)
+    da, db = a[lag:] - a[:-lag], b[lag:] - b[:-lag]
+    na, nb = float(np.linalg.norm(da)), float(np.linalg.norm(db))
+    if na < 1e-15 or nb < 1e-15:
+        return math.nan
+    return float(da @ db) / (na * nb)
+
+
+def _on_axis(joint: Joint, pts: NDArray, tol: float, span: float) -> bool:
+    """A track on a revolute joint's axis line: 75 % of its samples within ``tol`` of the line,
+    and the joint's observed range ``span`` [rad] moves them by less than ``tol`` (they would not
+    count as moved by it). Its motion along the line is a node sliding along the link (a link
+    cannot slide along a revolute axis)."""
+    if joint.type is not JointType.REVOLUTE:
+        return False
+    q = pts[np.all(np.isfinite(pts), axis=1)]
+    if len(q) < 2:
+        return False
+    rel = q - joint.origin
+    r = float(
+        np.percentile(np.linalg.norm(rel - np.outer(rel @ joint.axis, joint.axis), axis=1), 75)
+    )
+    return r < tol and r * max(span, 1.0) < tol
+
+
+def _same_joint(
+    fit: JointFit,
+    pts: NDArray,
+    joint: Joint,
+    joint_states: NDArray,
+    extent: float,
+    max_angle_deg: float,
+    max_line_rel: float,
+    min_agreement: float,
+    max_state_rel: float = 0.2,
+) -> bool:
+    """Is a track's motion (``pts``, relative to ``joint``'s parent; ``fit`` its own joint fit)
+    the motion of the already-found ``joint``? Same type, axes within ``max_angle_deg``, for a
+    revolute joint the same axis line (within ``max_line_rel`` of the extent; for a prismatic
+    joint, if the track's own fit differs, the slide direction carrying at least 80 % of the
+    track's displacement variance), and the track's
+    states along ``joint`` agree in time with the joint's states (:func:`motion_agreement` at
+    least ``min_agreement``); for a revolute joint, moreover, the track's angle differs from the
+    joint's state by at most ``max_state_rel`` of its range in 80 % of the frames (the relative
+    residual a joint must leave to explain a track, ``max_rel_residual`` of
+    :func:`analyse_traces`)."""
+    fj = fit.joint
+    if joint.type is JointType.RIGID:
+        return False
+    same_fit = fj.type is joint.type and (
+        math.degrees(axis_angle_error(fj.axis, joint.axis)) <= max_angle_deg
+    )
+    if not same_fit:
+        if joint.type is not JointType.PRISMATIC:
+            return False
+        # a node sliding along a drawer can bend its own track (its fit then differs): accept it
+        # when the slide direction still carries most of its displacement (R^2 >= 0.8)
+        q = pts[np.all(np.isfinite(pts), axis=1)]
+        if len(q) < 3:
+            return False
+        c = q - q.mean(axis=0)
+        tot = float(np.einsum("ij,ij->", c, c))
+        if tot <= 0.0 or float(np.sum((c @ joint.axis) ** 2)) / tot < 0.8:
+            return False
+    if (
+        same_fit
+        and fj.type is JointType.REVOLUTE
+        and (
+            line_to_line_distance(fj.axis, fj.origin, joint.axis, joint.origin)
+            > max_line_rel * extent
+        )
+    ):
+        return False
+    s, w = _track_states(joint, pts)
+    if w == 0.0:
+        return False
+    agree = motion_agreement(s, joint_states)
+    if not (np.isfinite(agree) and agree >= min_agreement):
+        return False
+    if joint.type is JointType.REVOLUTE:
+        # a node of the link turns by the joint's angle itself (sliding along a radial link does
+        # not change it): a node of a child link, carried along and then turned about another
+        # parallel axis, does not
+        both = np.isfinite(s) & np.isfinite(joint_states)
+        d = s[both] - joint_states[both]
+        d = np.abs(d - np.median(d))
+        span = float(np.ptp(joint_states[both]))
+        if span <= 0.0 or float(np.percentile(d, 80)) > max_state_rel * span:
+            return False
+    return True
+
+
 def _link_states(joint: Joint, tracks: list[NDArray]) -> NDArray:
     """Joint state per frame, weighted average over the link's tracks (``tracks[0]`` the
     representative, which fixes the zero; each other track offset to agree with it)."""
@@ -417,6 +547,22 @@ def _refine_multi(joint: Joint, tracks: list[NDArray], noise_m: float) -> Joint:
     )
 
 
+def _finish_states(joint: Joint, s: NDArray) -> NDArray:
+    """Mostly positive states (flipping the axis if needed), gaps filled so that children can be
+    undone in every frame, and the joint's limits set to their range. Modifies ``joint``."""
+    from .joints import _limits
+
+    if np.median(s[np.isfinite(s)]) < 0:
+        joint.axis = -joint.axis
+        s = -s
+    good = np.isfinite(s)
+    if good.sum() >= 2 and not good.all():
+        s = s.copy()
+        s[~good] = np.interp(np.nonzero(~good)[0], np.nonzero(good)[0], s[good])
+    joint.lower, joint.upper = _limits(s, np.isfinite(s))
+    return s
+
+
 def analyse_traces(
     traces: ArrayLike,
     method: str = "bic",
@@ -425,6 +571,9 @@ def analyse_traces(
     max_joints: int = 4,
     combine_tracks: bool = True,
     max_rel_residual: float = 0.1,
+    merge_angle_deg: float = 10.0,
+    merge_line_rel: float = 0.1,
+    merge_agreement: float = 0.6,
     **fit_kwargs: Any,
 ) -> TraceAnalysis:
     """Count, order and fit the joints of an object from its node traces (hierarchical analysis).
@@ -442,6 +591,33 @@ def analyse_traces(
     link (one shared axis line) and its states averaged over them. The number of joints is the
     number of links peeled.
 
+    Skeleton nodes are not fixed on the object: from frame to frame they slide along their link
+    (by several cm), so a second track of a link rarely becomes static once the joint is undone.
+    Two more rules keep such tracks from getting a joint of their own:
+
+    * **Same joint.** Before the chosen track gives a new joint, its motion relative to the parent
+      of every joint already found (when one joint explains it there, by the criteria above) is
+      compared with that joint: same type and axes within ``merge_angle_deg`` (for a prismatic
+      joint, when the track's own fit differs, the slide direction carrying at least 80 % of the
+      track's displacement variance instead), for a revolute joint axis lines within
+      ``merge_line_rel`` of the extent and the track's angle equal to the joint's state up to
+      ``max_rel_residual`` of its range in 80 % of the frames; and the track's states along the
+      joint agree in time with the joint's states (:func:`motion_agreement`, the cosine of their
+      displacement profiles, at least ``merge_agreement``: sliding noise and a scaled travel
+      leave it near 1, a joint moved at another time gives ~0). If so the track joins that
+      joint's link and the joint (if it has no child yet) is refined on all its tracks. Two
+      joints of a chain with parallel axes differ in their axis lines, and a child-link node's
+      angle about the parent joint departs from the parent's state once the child turns, so
+      they stay two.
+    * **On an axis.** A track that stays on the axis line of a revolute joint found so far (75 %
+      of its samples within ``rel_tol`` of the extent, the travel a joint must at least give,
+      and moved by less than that by the joint's observed range) is not moved by it; its motion
+      along the line is sliding (a link cannot slide along a revolute axis). It goes to the
+      joint's parent link (``static`` for the base).
+
+    The parent of a new joint is, for the chosen track, the candidate parent under which one joint
+    leaves the smallest residual in metres (ties within a factor 1.5 as above).
+
     Parameters
     ----------
     traces : array-like, shape (n_frames, n_tracks, 3)
@@ -456,6 +632,13 @@ def analyse_traces(
         Refine each joint on all tracks of its link (else only the representative track).
     max_rel_residual : float
         Largest residual / travel of a track accepted as moved by one joint.
+    merge_angle_deg : float
+        Largest angle [deg] between a track's axis and a found joint's axis for the track to be
+        explained by that joint.
+    merge_line_rel : float
+        Largest distance between the axis lines (revolute), relative to the extent, for that.
+    merge_agreement : float
+        Smallest :func:`motion_agreement` of the track's states with the joint's states for that.
     **fit_kwargs
         Passed to ``fit_joint``.
 
@@ -474,7 +657,29 @@ def analyse_traces(
     links: list[NDArray[np.int64]] = []
     parents: list[int] = []
     states = np.zeros((n_frames, 0))
-    while remaining and len(joints) < max_joints:
+    static_list = static.tolist()
+    merged = False
+    while remaining and (len(joints) < max_joints or merged):
+        merged = False
+        # tracks on the axis line of a revolute joint found so far belong to its parent link
+        for other in list(remaining):
+            for k, jk in enumerate(joints):
+                pk = parents[k]
+                q = _undo(t[:, other], joints, states, _ancestors(parents, pk) if pk >= 0 else [])
+                if _on_axis(
+                    jk,
+                    q,
+                    2.0 * static_tol,
+                    float(np.nanmax(states[:, k]) - np.nanmin(states[:, k])),
+                ):
+                    remaining.remove(other)
+                    if pk < 0:
+                        static_list.append(other)
+                    else:
+                        links[pk] = np.append(links[pk], other).astype(np.int64)
+                    break
+        if not remaining:
+            break
         cands = []
         for tr in remaining:
             for parent in [-1, *range(len(joints))]:
@@ -488,6 +693,7 @@ def analyse_traces(
                     cands.append((sc, fit.travel_m, tr, parent, fit, ok, pts, chain))
         # a joint must move its track by a significant part of the object and explain it well
         cands = [c for c in cands if c[1] >= rel_tol * extent and c[0] <= max_rel_residual]
+        by_pair = {(c[2], c[3]): c for c in cands}
         if not cands:
             break
         best_sc = min(c[0] for c in cands)
@@ -495,15 +701,22 @@ def analyse_traces(
         # among near-ties, the track that travels most over the most frames (a link seen only
         # late, while its parent rests, must not be peeled before that parent)
         sc, _, tr, parent, fit, ok, pts, chain = max(near, key=lambda c: c[1] * c[5].mean())
-        # Which parent? When the parent link rests while the child moves (sequential motion), every
-        # candidate parent explains the child equally well; a revolute joint sits on its parent
-        # link, so take the parent whose link passes nearest to the child's axis.
-        same = [c for c in near if c[2] == tr]
+        # Which parent? For one track, the parent under which one joint leaves the smallest
+        # residual in metres (the relative score above compares tracks; here the points are the
+        # same, and a child link seen relative to the base has a longer, worse-explained path).
+        # When the parent link rests while the child moves (sequential motion), every candidate
+        # parent explains the child equally well; a revolute joint sits on its parent link, so
+        # take the parent whose link passes nearest to the child's axis.
+        same = [c for c in cands if c[2] == tr]
+        best_abs = min(c[0] * c[1] for c in same)
+        same = [c for c in same if c[0] * c[1] <= 1.5 * best_abs + 1e-15]
+        if len(same) == 1:
+            sc, _, tr, parent, fit, ok, pts, chain = same[0]
         if len(same) > 1 and fit.joint.type is JointType.REVOLUTE:
 
             def _gap(c: tuple, joints=joints, states=states, links=links) -> float:
                 par, jf, ch = c[3], c[4].joint, c[7]
-                tracks_par = static.tolist() if par < 0 else links[par].tolist()
+                tracks_par = static_list if par < 0 else links[par].tolist()
                 best_d = math.inf
                 for m in tracks_par:
                     q = _undo(t[:, m], joints, states, ch)
@@ -514,6 +727,42 @@ def analyse_traces(
                 return best_d
 
             sc, _, tr, parent, fit, ok, pts, chain = min(same, key=_gap)
+        # is the track's motion that of a joint already found (another track of its link)?
+        hit = None
+        for k, jk in enumerate(joints):
+            c = by_pair.get((tr, parents[k]))
+            if c is not None and _same_joint(
+                c[4],
+                c[6],
+                jk,
+                states[:, k],
+                extent,
+                merge_angle_deg,
+                merge_line_rel,
+                merge_agreement,
+                max_rel_residual,
+            ):
+                hit = k
+                break
+        if hit is not None:
+            k = hit
+            remaining.remove(tr)
+            links[k] = np.append(links[k], tr).astype(np.int64)
+            if not any(pp == k for pp in parents):  # refine a joint that has no child yet
+                ch = _ancestors(parents, parents[k]) if parents[k] >= 0 else []
+                mpts = [_undo(t[:, m], joints, states, ch) for m in links[k]]
+                jk = joints[k]
+                if combine_tracks:
+                    jk = _refine_multi(jk, mpts, fits[k].noise_m)
+                    jk.name, jk.parent = joints[k].name, parents[k]
+                sk = _link_states(jk, mpts)
+                sk = _finish_states(jk, sk)
+                joints[k] = jk
+                states[:, k] = sk
+            merged = True
+            continue
+        if len(joints) >= max_joints:
+            break
         joint = fit.joint
         joint.parent = parent
         joint.name = joint.name or f"joint_{len(joints)}"
@@ -536,15 +785,7 @@ def analyse_traces(
             joint.name = joint.name or f"joint_{k_new}"
             joint.parent = parent
         s = _link_states(joint, member_pts) if joint.type is not JointType.RIGID else s_rep
-        if np.median(s[np.isfinite(s)]) < 0:
-            joint.axis = -joint.axis
-            s = -s
-        good = np.isfinite(s)
-        if good.sum() >= 2 and not good.all():  # fill gaps so children can be undone everywhere
-            s[~good] = np.interp(np.nonzero(~good)[0], np.nonzero(good)[0], s[good])
-        from .joints import _limits
-
-        joint.lower, joint.upper = _limits(s, np.isfinite(s))
+        s = _finish_states(joint, s)
         joints.append(joint)
         fits.append(fit)
         links.append(np.asarray(members, dtype=np.int64))
@@ -561,7 +802,7 @@ def analyse_traces(
         dif=dif,
         base=base,
         groups=links,
-        static=static,
+        static=np.asarray(static_list, dtype=np.int64),
         ignored=np.nonzero(~valid)[0],
         pair_variation=var,
         motion=motion,
