@@ -37,7 +37,8 @@ class RecordingError(InputError):
 
 
 class ModelFormatError(InputError):
-    """A model dict / JSON file does not follow the model schema (or has an unknown schema_version)."""
+    """A model dict / JSON file does not follow the model schema (or has an unknown
+    schema_version)."""
 
 
 class VisionError(InputError):
@@ -53,7 +54,8 @@ class HapticsError(InputError):
 
 
 class SimulationError(InputError):
-    """A simulation request that cannot be carried out (unknown object, URDF without the joint, ...)."""
+    """A simulation request that cannot be carried out (unknown object, URDF without the joint,
+    ...)."""
 
 
 class StoreError(InputError):

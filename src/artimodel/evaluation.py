@@ -284,7 +284,8 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
             e = np.vstack(errs)
             units = [j.unit for j in gt_joints]
             res["state_errors"] = [
-                [float(_state_scale(u)[0] * x) for x, u in zip(row, units, strict=False)] for row in e
+                [float(_state_scale(u)[0] * x) for x, u in zip(row, units, strict=False)]
+                for row in e
             ]
         res["recognition_skeletons"] = recog_frames
         # execution through the arm from random initial states

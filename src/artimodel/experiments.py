@@ -34,17 +34,17 @@ FIGURES = {
     "arm): object cloud, cutting-plane vector field, smoothed field, lines, nodes and topology.",
     "fig4_phone_arm_node_traces.png": "Fig. 4: skeleton node traces of the phone arm across frames "
     "and the DIF cost of eq. (3): the pattern changes when the second joint starts moving.",
-    "fig5_car_door_skeletonization.png": "Fig. 5 (a-c): skeletonization of the car door (plate-like "
-    "object, single revolute joint).",
+    "fig5_car_door_skeletonization.png": "Fig. 5 (a-c): skeletonization of the car door "
+    "(plate-like object, single revolute joint).",
     "fig5d_car_door_node_traces.png": "Fig. 5 (d): car door node traces and DIF: one moving link.",
-    "fig6_joint_states.png": "Fig. 6: joint-angle state space of the three demonstrations, from the "
-    "handle positions through the fitted joint.",
+    "fig6_joint_states.png": "Fig. 6: joint-angle state space of the three demonstrations, from "
+    "the handle positions through the fitted joint.",
     "fig7_force_policy.png": "Fig. 7: demonstrated force and learned GMR force (mean and 2-sigma "
     "band) per phase: (a) opening, (b) closing.",
     "fig8_generalised_profile.png": "Fig. 8: generalised force profile for the new task (door open "
     "at 8 degrees: open fully, then close).",
-    "fig8b_execution.png": "Execution of the Fig. 8 plan through the arm: joint angle over time and "
-    "the commanded force.",
+    "fig8b_execution.png": "Execution of the Fig. 8 plan through the arm: joint angle over time "
+    "and the commanded force.",
 }
 
 
@@ -188,7 +188,8 @@ def run_demo(
                 "true_n_joints": len(o_rec.ground_truth.joints),
                 "joint_count": o_count,
                 "joints": [
-                    joint_errors(j, g) for j, g in zip(o_model.joints, o_rec.ground_truth.joints, strict=False)
+                    joint_errors(j, g)
+                    for j, g in zip(o_model.joints, o_rec.ground_truth.joints, strict=False)
                 ],
                 "timings_s": o_rep.timings,
             }

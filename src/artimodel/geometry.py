@@ -1,4 +1,5 @@
-"""Geometry on arrays: depth to points, rigid transforms, rotations, plane / line fitting, voxel grid.
+"""Geometry on arrays: depth to points, rigid transforms, rotations, plane / line fitting, voxel
+grid, joint-state geometry.
 
 Pure functions; world-frame conventions: ``T_a2b`` maps points in frame a to frame b,
 ``p_b = T_a2b[:3, :3] @ p_a + T_a2b[:3, 3]``.
@@ -257,8 +258,8 @@ def joint_state_from_points(joint, points: ArrayLike) -> NDArray[np.float64]:
 
     Revolute: signed angle [rad] about ``joint.axis`` (right-hand rule) from the reference point's
     direction to the point's direction, both taken perpendicular to the axis through
-    ``joint.origin``, unwrapped along the sequence. Prismatic: displacement along ``joint.axis`` [m].
-    Rigid: zeros.
+    ``joint.origin``, unwrapped along the sequence. Prismatic: displacement along ``joint.axis``
+    [m]. Rigid: zeros.
 
     Parameters
     ----------

@@ -4,7 +4,7 @@ plus :func:`observe` (one frame -> object cloud and skeleton) that both use.
 
 Data flow (DESIGN.md), left to right::
 
-    frames -> object clouds (robot filtered) -> skeletons -> node traces -> joint count / chain joints
+    frames -> object clouds (robot filtered) -> skeletons -> node traces -> joint count, chains
     demos  -> joint from the end-effector trajectories (single joint) -> joint state of every sample
            -> phases -> DTW / GMM / GMR force policy
     frames + joints -> state reference (reference cloud labelled by the joint that moves it)
@@ -410,8 +410,8 @@ def estimate_state(model: ArticulatedModel, object_points: ArrayLike) -> NDArray
 
     if model.reference_points is None or model.reference_state is None:
         raise KinematicsError(
-            f"Model {model.name!r} has no state reference; rebuild it with `artimodel model` from a "
-            "recording whose frames show the object moving"
+            f"Model {model.name!r} has no state reference; rebuild it with `artimodel model` from "
+            "a recording whose frames show the object moving"
         )
     return estimate_joint_state(
         model.joints,

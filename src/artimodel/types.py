@@ -2,8 +2,8 @@
 
     Obj = (S, J_m(T, P, C), f),  m = 1..M
 
-Every type is a dataclass with ``to_dict()`` / ``from_dict()`` of plain JSON types. Storage (JSON file,
-SQLite) picks the format; the model does not. ``from_dict(to_dict(x)) == x`` holds exactly.
+Every type is a dataclass with ``to_dict()`` / ``from_dict()`` of plain JSON types. Storage (JSON
+file, SQLite) picks the format; the model does not. ``from_dict(to_dict(x)) == x`` holds exactly.
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ __all__ = [
     "ArticulatedModel",
 ]
 
-#: Version of the model / recording dict layout. Bump it, and add a migration, when the layout changes.
+#: Version of the model / recording dict layout. Bump it, and add a migration, when the layout
+#: changes.
 SCHEMA_VERSION = 1
 
 
@@ -317,7 +318,8 @@ class Skeleton:
         self.node_kinds = [str(k) for k in self.node_kinds]
         if len(self.node_kinds) != len(self.nodes):
             raise InputError(
-                f"Expected one kind per skeleton node ({len(self.nodes)}), got {len(self.node_kinds)}"
+                f"Expected one kind per skeleton node ({len(self.nodes)}), "
+                f"got {len(self.node_kinds)}"
             )
         bad = sorted(set(self.node_kinds) - set(NODE_KINDS))
         if bad:

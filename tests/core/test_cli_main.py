@@ -1,4 +1,4 @@
-"""The command-line frame: every DESIGN.md command is registered, help and usage exit codes, errors."""
+"""The command-line frame: every DESIGN.md command is registered; help, usage and error exits."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The command line end to end: model -> store -> recognize -> plan (exit codes, --json on stdout)."""
+"""The command line end to end: model -> store -> recognize -> plan (exit codes, JSON stdout)."""
 
 from __future__ import annotations
 

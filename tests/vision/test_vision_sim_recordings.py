@@ -25,8 +25,10 @@ def _observations(tmp_path_factory, name, frames):
     from artimodel.pipeline import observe, robot_pose_for_frame
 
     vp = rec.meta.T_cam2world[:3, 3]
-    obs = [observe(rec.points(i), robot_pose_for_frame(rec, i), view_point=vp) for i in
-           range(rec.n_frames)]
+    obs = [
+        observe(rec.points(i), robot_pose_for_frame(rec, i), view_point=vp)
+        for i in range(rec.n_frames)
+    ]
     return rec, obs
 
 

@@ -46,8 +46,8 @@ def run(args) -> Output:
     ep, car = s["episode"], s["car_door"]
     err = car["errors"]
     lines = [
-        f"car door model: {err['type']} joint, axis error {err['axis_deg']:.3f} deg, position error "
-        f"{err.get('position_mm', float('nan')):.1f} mm; single joint detected: "
+        f"car door model: {err['type']} joint, axis error {err['axis_deg']:.3f} deg, "
+        f"position error {err.get('position_mm', float('nan')):.1f} mm; single joint detected: "
         f"{car['single_joint_detected']}",
         "force RMSE / peak: "
         + ", ".join(
@@ -60,8 +60,8 @@ def run(args) -> Output:
         f"(error {ep['state_error_deg']:.2f} deg)",
         f"execution: open limit {'reached' if ep['reached_open'] else 'NOT reached'} (max "
         f"{ep['max_angle_deg']:.1f} of {ep['open_target_deg']:.1f} deg), closed "
-        f"{'reached' if ep['reached_closed'] else 'NOT reached'} (final {ep['final_angle_deg']:.1f} "
-        "deg)",
+        f"{'reached' if ep['reached_closed'] else 'NOT reached'} "
+        f"(final {ep['final_angle_deg']:.1f} deg)",
         f"wrote {args.out}/summary.json, {args.out}/report.html and {len(s['figures'])} figures in "
         f"{s['total_seconds']:.0f} s",
     ]

@@ -19,9 +19,9 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
         parents=parents,
         help="simulator: run a plan through the arm and check the goal",
         description="Simulated episode: the object starts at --initial-state; the robot sees one "
-        "Kinect frame, estimates the joint state with the stored model, generates the force profile "
-        "of --goal and applies it through the arm (tau = g + J^T f). Success: within 2 deg / 1 cm of "
-        "the open limit, then of the closed limit.",
+        "Kinect frame, estimates the joint state with the stored model, generates the force "
+        "profile of --goal and applies it through the arm (tau = g + J^T f). Success: within "
+        "2 deg / 1 cm of the open limit, then of the closed limit.",
     )
     p.add_argument("--store", required=True, metavar="DB")
     p.add_argument("--name", required=True, help="stored model name")
@@ -70,10 +70,12 @@ def run(args) -> Output:
     show = (lambda x: f"{math.degrees(x):.2f} deg") if rad else (lambda x: f"{1000 * x:.1f} mm")
     text = "\n".join(
         [
-            f"{model.name}: true state {show(res.true_state)}, estimated {show(res.estimated_state)}",
+            f"{model.name}: true state {show(res.true_state)}, "
+            f"estimated {show(res.estimated_state)}",
             f"  open limit {show(res.open_target)}: closest {show(res.max_open_error)} away -> "
             f"{'reached' if res.reached_open else 'NOT reached'}",
-            f"  closed limit {show(res.closed_target)}: final {show(res.final_close_error)} away -> "
+            f"  closed limit {show(res.closed_target)}: "
+            f"final {show(res.final_close_error)} away -> "
             f"{'reached' if res.reached_closed else 'NOT reached'}",
             f"  {'SUCCESS' if res.success else 'FAILURE'} in {data['duration_s']:.1f} s simulated",
         ]

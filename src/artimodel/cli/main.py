@@ -1,9 +1,10 @@
 """The ``artimodel`` command: one sub-command per verb (DESIGN.md "Command-line contract").
 
-Every sub-command module ``artimodel.cli.<name>`` defines ``register(subparsers, parents)`` (adds its
-parser with the shared ``parents`` options and returns it) and ``run(args) -> Output``. Exit codes: 0 success, 2 bad input (message only, traceback
-with ``--debug``), 1 any other failure. With ``--json`` exactly one JSON document goes to stdout;
-progress, logs and anything a C library prints (pybullet's banner) go to stderr.
+Every sub-command module ``artimodel.cli.<name>`` defines ``register(subparsers, parents)`` (adds
+its parser with the shared ``parents`` options and returns it) and ``run(args) -> Output``. Exit
+codes: 0 success, 2 bad input (message only, traceback with ``--debug``), 1 any other failure.
+With ``--json`` exactly one JSON document goes to stdout; progress, logs and anything a C library
+prints (pybullet's banner) go to stderr.
 """
 
 from __future__ import annotations
@@ -90,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         # one BLAS thread: the arrays here are small and tall, where OpenBLAS's threads cost far
-        # more than they bring (a (300k, 3) x (3, 3) product: 2 ms single, 120 ms threaded under load)
+        # more than they bring (a (300k, 3) x (3, 3) product: 2 ms single, 120 ms threaded under
+        # load)
         with _stdout_to_stderr(), threadpool_limits(1):
             out: Output = args._run(args)
     except InputError as exc:

@@ -19,8 +19,8 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
         NAME,
         parents=parents,
         help="build an articulated-object model from a recording",
-        description="Recording -> skeleton per frame -> joints (count, type, axis, limits) -> force "
-        "policy per phase (DTW + GMM/GMR) -> model.json (and optionally the store).",
+        description="Recording -> skeleton per frame -> joints (count, type, axis, limits) -> "
+        "force policy per phase (DTW + GMM/GMR) -> model.json (and optionally the store).",
     )
     p.add_argument("recording", metavar="RECORDING", help="recording directory")
     p.add_argument("--out", required=True, metavar="MODEL_JSON", help="model file to write")
@@ -42,7 +42,8 @@ def describe_model(model, report=None) -> list[str]:
     for j in model.joints:
         rng = f"[{j.lower:.3f}, {j.upper:.3f}] {j.unit}"
         lines.append(
-            f"  {j.name or 'joint'}: {j.type.value}, axis [{', '.join(f'{x:+.3f}' for x in j.axis)}], "
+            f"  {j.name or 'joint'}: {j.type.value}, "
+            f"axis [{', '.join(f'{x:+.3f}' for x in j.axis)}], "
             f"origin [{', '.join(f'{x:+.3f}' for x in j.origin)}] m, range {rng}"
         )
     if model.skeleton is not None:

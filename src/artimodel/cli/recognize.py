@@ -17,8 +17,8 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
         NAME,
         parents=parents,
         help="recognise the object in a depth frame and estimate its state",
-        description="Depth frame -> skeleton -> descriptor scored against every stored model -> the "
-        "best model's joint state from the frame (1-D/n-D fit of its reference cloud).",
+        description="Depth frame -> skeleton -> descriptor scored against every stored model -> "
+        "the best model's joint state from the frame (1-D/n-D fit of its reference cloud).",
     )
     add_frame_arguments(p)
     p.add_argument(
@@ -57,7 +57,8 @@ def recognize_frame(store, points, robot=None, view_point=None) -> dict:
         "state_deg": None
         if state is None
         else [
-            math.degrees(float(x)) if j.unit == "rad" else None for x, j in zip(state, model.joints, strict=False)
+            math.degrees(float(x)) if j.unit == "rad" else None
+            for x, j in zip(state, model.joints, strict=False)
         ],
         "skeleton": {
             "n_lines": len(obs.skeleton.lines),

@@ -285,8 +285,9 @@ def estimate_scale(points: NDArray[np.float64], params: FieldParams | None = Non
     Plate-like when at least 12 % of the PCA normals lie within 20 degrees of the cloud's smallest
     principal axis, the cloud is thin (third extent <= 25 % of the second) and r is at least 20 %
     of the second extent (an L of tubes in a plane is thin too, but narrow); also when the cloud
-    is not thin and r is at least ``compact_fraction`` of the longest extent (a box such as a drawer: no tube
-    neighbourhood fits, and the whole cloud is one cross-section family as on a plate).
+    is not thin and r is at least ``compact_fraction`` of the longest extent (a box such as a
+    drawer: no tube neighbourhood fits, and the whole cloud is one cross-section family as on a
+    plate).
 
     Parameters
     ----------
