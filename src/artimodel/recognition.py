@@ -600,9 +600,16 @@ def _as_descriptor(x: DescriptorLike, what: str) -> SkeletonDescriptor:
 
 
 def _weighted_wasserstein(a: Sequence[float], b: Sequence[float]) -> float:
-    """1-D Wasserstein distance between the length-weighted distributions of relative lengths."""
+    """1-D Wasserstein distance between the length-weighted distributions of relative lengths.
+
+    A skeleton without lines of positive length has no distribution: two such skeletons are at
+    distance 0, one such and one with lines at 1 (relative lengths lie in [0, 1]).
+    """
     from scipy.stats import wasserstein_distance
 
+    empty_a, empty_b = not len(a) or sum(a) <= 0, not len(b) or sum(b) <= 0
+    if empty_a or empty_b:
+        return 0.0 if empty_a and empty_b else 1.0
     return float(wasserstein_distance(a, b, u_weights=a, v_weights=b))
 
 

@@ -593,3 +593,23 @@ def measure(n_views: int = 100, seed: int = 2026) -> None:
 
 if __name__ == "__main__":
     measure()
+
+
+def test_skeleton_without_lines_scores_without_crashing():
+    """A frame whose skeleton has nodes but no line of positive length is still comparable."""
+    from artimodel.recognition import recognize
+    from artimodel.types import Skeleton
+
+    empty = Skeleton(
+        nodes=[[0.0, 0.0, 0.0]], node_kinds=["root"], edges=[], lines=[], extent=[0.3, 0.2, 0.1]
+    )
+    door = Skeleton(
+        nodes=[[0, 0, 0], [1, 0, 0]],
+        node_kinds=["root", "root"],
+        edges=[[0, 1]],
+        lines=[[[0, 0, 0], [1, 0, 0]]],
+        plane_like=True,
+        extent=[1.0, 0.9, 0.05],
+    )
+    ranking = recognize(empty, [("door", door), ("same", empty)])
+    assert ranking[0][0] == "same"
