@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .errors import ArtimodelError
 from .geometry import axis_angle_error, joint_state_from_points, line_to_line_distance
 from .progress import ProgressFn, report
 from .types import ArticulatedModel, Joint, JointType
@@ -273,7 +274,11 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
                 urdf=case.urdf,
                 joint=case.joint,
             )
-            ob = observe(pts, robot, view_point=T[:3, 3])
+            try:
+                ob = observe(pts, robot, view_point=T[:3, 3])
+            except ArtimodelError as exc:  # no object in this frame: counted, not fatal
+                res.setdefault("frame_failures", []).append(f"{type(exc).__name__}: {exc}")
+                continue
             if ob.skeleton is not None:
                 recog_frames.append(ob.skeleton)
             if model.reference_points is not None:
@@ -296,15 +301,20 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
             t0 = time.perf_counter()
             for i in range(cfg["executions"]):
                 s0 = float(lo[0] + rng.uniform(0.0, 0.4) * (hi[0] - lo[0]))
-                ep = run_episode(
-                    model,
-                    obj,
-                    s0,
-                    seed=20_000 + i,
-                    noise=case.noise,
-                    urdf=case.urdf,
-                    joint=case.joint,
-                )
+                try:
+                    ep = run_episode(
+                        model,
+                        obj,
+                        s0,
+                        seed=20_000 + i,
+                        noise=case.noise,
+                        urdf=case.urdf,
+                        joint=case.joint,
+                    )
+                except ArtimodelError as exc:  # e.g. no object in the episode's frame: a failure
+                    res.setdefault("execution_errors", []).append(f"{type(exc).__name__}: {exc}")
+                    succ.append(False)
+                    continue
                 succ.append(ep.success)
             res["timings_s"]["execution"] = (time.perf_counter() - t0) / max(len(succ), 1)
             res["executions"] = succ

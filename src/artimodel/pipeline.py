@@ -83,7 +83,8 @@ class FrameObservation:
 
     Attributes
     ----------
-    object_cloud : artimodel.vision.ObjectCloud
+    object_cloud : artimodel.vision.ObjectCloud or None
+        None when no object was found in the frame (``error`` says why).
     skeleton_result : artimodel.vision.SkeletonResult or None
         None when no skeleton could be extracted (``error`` says why).
     error : str
@@ -97,7 +98,8 @@ class FrameObservation:
 
     @property
     def points(self) -> NDArray[np.float64]:
-        return self.object_cloud.points
+        """The object's points, shape (n_points, 3) (none when no object was found)."""
+        return np.zeros((0, 3)) if self.object_cloud is None else self.object_cloud.points
 
     @property
     def skeleton(self) -> Skeleton | None:
@@ -263,18 +265,23 @@ def build_model(
     eye = recording.meta.T_cam2world[:3, 3]
     for k, i in enumerate(idx):
         pts = recording.points(int(i))
-        obs = observe(pts, robot_pose_for_frame(recording, int(i)), params, view_point=eye)
+        try:
+            obs = observe(pts, robot_pose_for_frame(recording, int(i)), params, view_point=eye)
+        except VisionError as exc:  # no object in this frame: the others may still do
+            obs = FrameObservation(None, None, f"no object: {exc}")
         rep.observations.append(obs)
         report(progress, "skeletons", (k + 1) / len(idx))
     rep.timings["vision"] = time.perf_counter() - t0
-    failed = [int(i) for i, o in zip(idx, rep.observations, strict=False) if o.skeleton is None]
+    failed = [int(i) for i, o in zip(idx, rep.observations, strict=True) if o.skeleton is None]
     if failed:
-        rep.notes.append(f"no skeleton in frames {failed}")
-    good = [o for o in rep.observations if o.skeleton is not None]
-    if len(good) < 2:
+        first = next(o.error for o in rep.observations if o.skeleton is None)
+        rep.notes.append(f"no skeleton in frames {failed} (first: {first})")
+    demos = [d for d in recording.demos if d.n_samples >= 3]
+    n_good = sum(o.skeleton is not None for o in rep.observations)
+    if n_good < 2 and not demos:
         raise VisionError(
-            f"Expected a skeleton in at least 2 frames of {recording.path}, got {len(good)}: "
-            f"{rep.observations[0].error if rep.observations else ''}"
+            f"Expected a skeleton in at least 2 frames of {recording.path} (or demonstrations), "
+            f"got {n_good}: {rep.observations[0].error if rep.observations else ''}"
         )
 
     # --- kinematics: traces, joint count, joints ---------------------------------------------
@@ -282,16 +289,21 @@ def build_model(
     node_sets = [
         o.skeleton.nodes if o.skeleton is not None else np.zeros((0, 3)) for o in rep.observations
     ]
-    rep.traces = track_nodes(node_sets)
-    try:
-        rep.trace_analysis = analyse_traces(rep.traces, method=params.joint_method)
-        rep.trace_joints = list(rep.trace_analysis.joints)
-        n_joints = int(rep.trace_analysis.count.n_joints)
-    except KinematicsError as exc:
-        rep.notes.append(f"node traces gave no joint: {exc}")
-        n_joints = 1 if recording.demos else 0
+    n_joints = 1 if demos else 0
+    if n_good >= 2:
+        rep.traces = track_nodes(node_sets)
+        try:
+            rep.trace_analysis = analyse_traces(rep.traces, method=params.joint_method)
+            rep.trace_joints = list(rep.trace_analysis.joints)
+            n_joints = int(rep.trace_analysis.count.n_joints)
+        except KinematicsError as exc:
+            rep.notes.append(f"node traces gave no joint: {exc}")
+    else:
+        rep.notes.append(
+            f"skeletons in {n_good} frame(s) only: no node traces, no joint count from vision; "
+            "the joint comes from the demonstrations alone"
+        )
     report(progress, "joints", 0.5)
-    demos = [d for d in recording.demos if d.n_samples >= 3]
     joints: list[Joint]
     if demos:
         rep.demo_fit = fit_joint_from_demos(
@@ -365,13 +377,13 @@ def build_model(
         )
     else:
         rep.notes.append("no state reference: the frames' joint states are unknown")
-    first_good = next(k for k, o in enumerate(rep.observations) if o.skeleton is not None)
+    first_good = next((k for k, o in enumerate(rep.observations) if o.skeleton is not None), None)
     rep.timings["reference"] = time.perf_counter() - t0
     report(progress, "reference", 1.0)
 
     model = ArticulatedModel(
         name=name or recording.meta.object,
-        skeleton=rep.observations[first_good].skeleton,
+        skeleton=None if first_good is None else rep.observations[first_good].skeleton,
         joints=joints,
         force_policy=policy,
         reference_points=ref_points,

@@ -78,3 +78,21 @@ def test_build_model_needs_frames(car_door_recording, tmp_path):
 
     with pytest.raises(VisionError, match="at least 2 depth frames"):
         build_model(OneFrame())
+
+
+def test_frames_without_object_fall_back_to_the_demonstrations(car_door_recording, monkeypatch):
+    """When vision finds no object in any frame, the joint and the force still come from the
+    demonstrations; the model says what it could not measure."""
+    import artimodel.pipeline as pipeline
+
+    def no_object(*args, **kwargs):
+        raise VisionError("No object found (test)")
+
+    monkeypatch.setattr(pipeline, "observe", no_object)
+    model, report = pipeline.build_model(car_door_recording)
+    gt = car_door_recording.ground_truth.joints[0]
+    assert model.skeleton is None and model.reference_points is None
+    assert math.degrees(axis_angle_error(model.joints[0].axis, gt.axis)) <= 0.5
+    assert model.force_policy is not None
+    assert any("no skeleton in frames" in n for n in report.notes)
+    assert any("demonstrations alone" in n for n in report.notes)
