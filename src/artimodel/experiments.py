@@ -111,7 +111,8 @@ def run_demo(
     Parameters
     ----------
     out : path
-        Output folder (created).
+        Output folder (created). Its ``models.db`` is replaced: the demo starts from an empty
+        store, so that recognition is among the models it built itself.
     seed : int
     initial_deg : float
         The door's opening at the start of the new episode [deg] (the paper: 8).
