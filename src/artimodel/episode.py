@@ -175,6 +175,7 @@ def run_episode(
     joint: str | None = None,
     duration_s: float = 25.0,
     feedback: bool = True,
+    closed_target: float | None = None,
 ) -> EpisodeResult:
     """See one frame, estimate the state, plan ``goal`` and execute it through the arm.
 
@@ -193,6 +194,10 @@ def run_episode(
         Time limit of the execution [s].
     feedback : bool
         Passed to :class:`PolicyController` (False: the paper's pure feed-forward).
+    closed_target : float, optional
+        True state the task must close to [rad or m]; default the joint's lower limit (where every
+        built-in object is closed). A lever whose range extends both ways (PartNet's Faucet/148,
+        -90 to +90 deg, demonstrated from 0) closes where its demonstrations start.
 
     Returns
     -------
@@ -232,11 +237,12 @@ def run_episode(
     s = trace.states[:, 0]
     tol = GOAL_TOL.get(gt.type, math.radians(2.0))
     open_err = np.abs(s - gt.upper)
+    closed = float(gt.lower if closed_target is None else closed_target)
     reached_open = bool(open_err.min() <= tol) if goal != "close" else True
     k_open = int(np.argmax(open_err <= tol)) if reached_open and goal != "close" else 0
-    close_err = float(abs(s[-1] - gt.lower))
+    close_err = float(abs(s[-1] - closed))
     after = s[k_open:]
-    reached_closed = bool(np.any(np.abs(after - gt.lower) <= tol)) if goal != "open" else True
+    reached_closed = bool(np.any(np.abs(after - closed) <= tol)) if goal != "open" else True
     return EpisodeResult(
         true_state=float(initial_state),
         estimated_state=float(result.state[model.force_policy.joint]),
@@ -245,7 +251,7 @@ def run_episode(
         states=s,
         forces=trace.forces,
         open_target=float(gt.upper),
-        closed_target=float(gt.lower),
+        closed_target=closed,
         max_open_error=float(open_err.min()),
         final_close_error=close_err,
         reached_open=reached_open,

@@ -258,8 +258,13 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
         res["force"] = force_rmse_per_phase(model, rec)
         # joint state from one frame at random states
         rng = np.random.default_rng(1000 + case.seed)
+        # new states are drawn within the demonstrated range: the model knows no more (a faucet
+        # lever demonstrated from 0 to +90 deg is not asked about -60 deg)
         lo = np.array([j.lower for j in gt_joints])
         hi = np.array([j.upper for j in gt_joints])
+        if demo_states is not None:
+            lo = np.maximum(lo, demo_states.min(axis=0))
+            hi = np.minimum(hi, demo_states.max(axis=0))
         errs, recog_frames = [], []
         t0 = time.perf_counter()
         from .episode import observe_sim_frame
@@ -310,6 +315,7 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
                         noise=case.noise,
                         urdf=case.urdf,
                         joint=case.joint,
+                        closed_target=float(lo[0]),
                     )
                 except ArtimodelError as exc:  # e.g. no object in the episode's frame: a failure
                     res.setdefault("execution_errors", []).append(f"{type(exc).__name__}: {exc}")
