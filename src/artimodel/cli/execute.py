@@ -47,11 +47,8 @@ def run(args) -> Output:
     from ..episode import run_episode
     from ..store import open_store
 
-    store = open_store(args.store, create=False)
-    try:
+    with open_store(args.store, create=False) as store:
         model = store.get(args.name)
-    finally:
-        store.close()
     res = run_episode(
         model,
         None if args.urdf else (args.object or args.name),

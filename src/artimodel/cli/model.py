@@ -82,11 +82,8 @@ def run(args) -> Output:
     if args.store:
         from ..store import open_store
 
-        store = open_store(args.store)
-        try:
+        with open_store(args.store) as store:
             store.put(model)
-        finally:
-            store.close()
     data = {
         "name": model.name,
         "out": str(args.out),

@@ -38,11 +38,8 @@ def run(args) -> Output:
     from ..store import open_store
 
     frame = load_frame(args)
-    store = open_store(args.store, create=False)
-    try:
+    with open_store(args.store, create=False) as store:
         model = store.get(args.name)
-    finally:
-        store.close()
     result = plan(
         model,
         frame.points,

@@ -73,11 +73,8 @@ def run(args) -> Output:
     from ..store import open_store
 
     frame = load_frame(args)
-    store = open_store(args.store, create=False)
-    try:
+    with open_store(args.store, create=False) as store:
         data = recognize_frame(store, frame.points, frame.robot, frame.meta.T_cam2world[:3, 3])
-    finally:
-        store.close()
     lines = [f"recognised {data['name']!r} (score {data['score']:.3f})"]
     if data["state"] is not None:
         for x, u, deg in zip(data["state"], data["units"], data["state_deg"], strict=False):
