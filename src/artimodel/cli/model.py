@@ -103,6 +103,7 @@ def run(args) -> Output:
         "joint_count": None
         if report.trace_analysis is None
         else int(report.trace_analysis.count.n_joints),
+        "demo_path_score": report.demo_path_score,
         "timings_s": report.timings,
         "notes": report.notes,
     }
