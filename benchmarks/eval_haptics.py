@@ -1,9 +1,10 @@
 """Accuracy of the haptics pipeline on simulated recordings (issue 4 "Done when"):
 
 1. per object (car_door, drawer, cabinet_door) and phase: RMSE of the GMR mean force against the
-   simulator's ground-truth required force, relative to its peak; and, for reference, the RMSE of
-   the recorded (wrist-sensor) force itself against the same ground truth, which bounds what any
-   learner of the recorded force can reach;
+   simulator's ground-truth required force, relative to its peak, for the paper's f(s) and for
+   the velocity-conditioned f(s, ds/dt) (``--policy``), over every sample of the phase and over
+   the samples where the object moves (at rest the required force is not defined); and, for
+   reference, the RMSE of the recorded (wrist-sensor) force itself against the same ground truth;
 2. generalisation: the car_door policy executed through the arm in the simulator
    (``artimodel.sim.execution.execute``) from random initial states (trial 0 starts at the paper's
    8 degrees): success = the door gets within 2 degrees of fully open and then of closed.
@@ -26,19 +27,27 @@ from pathlib import Path
 import numpy as np
 
 
-def phase_rmse(policy, rec, forces=None):
-    """{phase: (rmse, peak)} of the policy mean (or of ``forces``) against the required force."""
+def phase_rmse(policy, rec, forces=None, moving=False):
+    """{phase: (rmse, peak)} of the policy mean (or of ``forces``) against the required force; a
+    velocity-conditioned policy is queried at the true velocity; ``moving``: only the samples
+    whose speed exceeds 10 % of the demonstration's peak speed."""
     from artimodel.haptics.phases import PHASES, label_phases
 
     out = {}
     for phase in PHASES:
         err, peak = [], 0.0
-        for k, tr in enumerate(rec.ground_truth.demos):
+        for k, (d, tr) in enumerate(zip(rec.demos, rec.ground_truth.demos, strict=True)):
             s = tr.state[:, 0]
+            v = np.gradient(s, d.t)
             m = label_phases(s, direction=policy.open_sign) == (1 if phase == "open" else -1)
-            pred = policy.predict_batch(s[m], phase)[0] if forces is None else forces[k][m]
-            err.append(pred - tr.required_force[m])
             peak = max(peak, float(np.linalg.norm(tr.required_force[m], axis=1).max()))
+            if moving:
+                m &= np.abs(v) > 0.1 * np.abs(v).max()
+            if forces is not None:
+                pred = forces[k][m]
+            else:
+                pred = policy.predict_batch(s[m], phase, v[m] if policy.velocity_input else None)[0]
+            err.append(pred - tr.required_force[m])
         e = np.concatenate(err)
         out[phase] = (float(np.sqrt((e**2).sum(axis=1).mean())), peak)
     return out
@@ -107,6 +116,12 @@ def main(argv=None) -> int:
         "--feed-forward", action="store_true", help="no feedback term (paper's pure f(s))"
     )
     ap.add_argument(
+        "--policy",
+        choices=["velocity", "state"],
+        default="velocity",
+        help="policy executed: f(s, ds/dt) (build_model's default) or the paper's f(s)",
+    )
+    ap.add_argument(
         "--joint",
         choices=["truth", "fitted"],
         default="truth",
@@ -121,12 +136,14 @@ def main(argv=None) -> int:
     policies = {}
     with tempfile.TemporaryDirectory() as tmp:
         print("RMSE of the GMR mean force against the ground-truth required force, % of its peak:")
-        print("  per sample | per state (uniform state grid) | vs the demos' mean required force")
-        print("  floor: a state-only GMR fitted to the ground-truth forces themselves (per sample)")
-        print("  sensor: the recorded wrist-sensor force itself (per sample)\n")
+        print("  f(s): the paper's policy; f(s,v): conditioned on the joint velocity as well")
+        print("  all: every sample of the phase; moving: the object moves (>10% of peak speed)")
+        print("  vs mean: f(s) against the demos' mean required force per state (uniform grid)")
+        print("  floor: a state-only GMR fitted to the ground-truth forces themselves (moving)")
+        print("  sensor: the recorded wrist-sensor force itself (moving)\n")
         print(
-            f"{'object':<14}{'phase':<7}{'peak [N]':>9}{'per sample':>12}{'per state':>11}"
-            f"{'vs mean':>9}{'floor':>8}{'sensor':>8}"
+            f"{'object':<14}{'phase':<7}{'peak [N]':>9}{'f(s) all':>10}{'moving':>8}"
+            f"{'f(s,v) all':>12}{'moving':>8}{'vs mean':>9}{'floor':>8}{'sensor':>8}"
         )
         for obj in args.objects:
             rec_dir = simulate_recording(obj, Path(tmp) / obj, frames=1, demos=3, seed=args.seed)
@@ -136,22 +153,28 @@ def main(argv=None) -> int:
                 from artimodel.kinematics.joints import fit_joint_from_demos
 
                 joint = fit_joint_from_demos([d.position for d in rec.demos]).joint
-            policy = fit_force_policy(joint, rec.demos)
-            policies[obj] = (policy, joint)
-            ours = phase_rmse(policy, rec)
-            sensor = phase_rmse(policy, rec, forces=[d.force for d in rec.demos])
-            by_state = state_rmse(policy, rec)
+            state_only = fit_force_policy(joint, rec.demos)
+            with_v = fit_force_policy(joint, rec.demos, velocity_input=True)
+            policies[obj] = (with_v if args.policy == "velocity" else state_only, joint)
             gt = rec.ground_truth.demos
             floor_policy = fit_force_policy_from_states(
                 [t.state[:, 0] for t in gt], [t.required_force for t in gt]
             )
-            floor = phase_rmse(floor_policy, rec)
-            for phase in ours:
-                r, p = ours[phase]
-                rs, rm, _ = by_state[phase]
+            cols = [
+                phase_rmse(state_only, rec),
+                phase_rmse(state_only, rec, moving=True),
+                phase_rmse(with_v, rec),
+                phase_rmse(with_v, rec, moving=True),
+            ]
+            by_state = state_rmse(state_only, rec)
+            floor = phase_rmse(floor_policy, rec, moving=True)
+            sensor = phase_rmse(state_only, rec, forces=[d.force for d in rec.demos], moving=True)
+            for phase in cols[0]:
+                p = cols[0][phase][1]
+                a, b, c, d = (100 * col[phase][0] / p for col in cols)
                 print(
-                    f"{obj:<14}{phase:<7}{p:9.2f}{100 * r / p:11.1f}%{100 * rs / p:10.1f}%"
-                    f"{100 * rm / p:8.1f}%{100 * floor[phase][0] / p:7.1f}%"
+                    f"{obj:<14}{phase:<7}{p:9.2f}{a:9.1f}%{b:7.1f}%{c:11.1f}%{d:7.1f}%"
+                    f"{100 * by_state[phase][1] / p:8.1f}%{100 * floor[phase][0] / p:7.1f}%"
                     f"{100 * sensor[phase][0] / p:7.1f}%"
                 )
     if "car_door" not in policies or args.trials <= 0:

@@ -84,18 +84,25 @@ def joint_errors(
     return out
 
 
-def force_rmse_per_phase(model: ArticulatedModel, recording) -> dict[str, dict[str, float]]:
+def force_rmse_per_phase(
+    model: ArticulatedModel, recording, moving_fraction: float = 0.1
+) -> dict[str, dict[str, float]]:
     """RMSE of the policy's mean force against the ground-truth required force, per phase.
 
     The state of every demonstration sample is computed through the model's joint (as the policy
-    sees it); phases are labelled as the policy learned them.
+    sees it), its velocity from those states (``haptics.joint_velocity``); phases are labelled as
+    the policy learned them. "ratio" counts every sample of the phase, "ratio_moving" only those
+    where the object moves (true joint speed above ``moving_fraction`` of that demonstration's
+    peak): at rest the required force is not defined (static friction holds the object against
+    any force below it, a limit stop against any force into it), while the ground truth's
+    smoothed friction model says about zero there.
 
     Returns
     -------
     dict
-        {phase: {"rmse_n", "peak_n", "ratio"}}
+        {phase: {"rmse_n", "peak_n", "ratio", "rmse_moving_n", "ratio_moving"}}
     """
-    from .haptics import PHASES, label_phases
+    from .haptics import PHASES, joint_velocity, label_phases
 
     policy = model.force_policy
     gt = recording.ground_truth
@@ -104,23 +111,30 @@ def force_rmse_per_phase(model: ArticulatedModel, recording) -> dict[str, dict[s
     joint = model.joints[policy.joint]
     out = {}
     for phase in PHASES:
-        errs, peak = [], 0.0
+        errs, moving, peak = [], [], 0.0
         for demo, truth in zip(recording.demos, gt.demos, strict=False):
             s = joint_state_from_points(joint, demo.position)
             lab = label_phases(s, direction=policy.open_sign)
             m = lab == (1 if phase == "open" else -1)
             if not np.any(m):
                 continue
-            pred, _ = policy.predict_batch(s[m], phase)
+            v = joint_velocity(demo.t, s)[m] if policy.velocity_input else None
+            pred, _ = policy.predict_batch(s[m], phase, v)
             errs.append(pred - truth.required_force[m])
+            speed = np.abs(np.gradient(truth.state[:, policy.joint], demo.t))
+            moving.append(speed[m] > moving_fraction * speed.max())
             peak = max(peak, float(np.linalg.norm(truth.required_force[m], axis=1).max()))
         if errs:
-            e = np.concatenate(errs)
-            rmse = float(np.sqrt((e**2).sum(axis=1).mean()))
+            e2 = (np.concatenate(errs) ** 2).sum(axis=1)
+            mv = np.concatenate(moving)
+            rmse = float(np.sqrt(e2.mean()))
+            rmse_mv = float(np.sqrt(e2[mv].mean())) if mv.any() else math.nan
             out[phase] = {
                 "rmse_n": rmse,
                 "peak_n": peak,
                 "ratio": rmse / peak if peak > 0 else math.nan,
+                "rmse_moving_n": rmse_mv,
+                "ratio_moving": rmse_mv / peak if peak > 0 else math.nan,
             }
     return out
 
@@ -335,7 +349,8 @@ def _median(x: list[float]) -> float:
 
 def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dict[str, Any]:
     """Aggregate per-case results into the suite's figures of merit."""
-    types, axes, pos, trace_axes, st_deg, st_mm, force_ratio, execs = [], [], [], [], [], [], [], []
+    types, axes, pos, trace_axes, st_deg, st_mm, execs = [], [], [], [], [], [], []
+    force_ratio, force_moving = [], []
     count_ok, vision_count_ok = [], []
     for r in results:
         if "error" in r:
@@ -357,6 +372,7 @@ def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dic
                 (st_deg if u == "rad" else st_mm).append(x)
         for ph in r.get("force", {}).values():
             force_ratio.append(ph["ratio"])
+            force_moving.append(ph["ratio_moving"])
         execs.extend(r.get("executions", []))
     return {
         "n_cases": len(results),
@@ -374,6 +390,8 @@ def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dic
         "state_mm_median": _median(st_mm),
         "force_rmse_ratio_median": _median(force_ratio),
         "force_rmse_ratio_max": float(max(force_ratio)) if force_ratio else math.nan,
+        "force_rmse_moving_ratio_median": _median(force_moving),
+        "force_rmse_moving_ratio_max": float(max(force_moving)) if force_moving else math.nan,
         "execution_success": float(np.mean(execs)) if execs else math.nan,
         "n_executions": len(execs),
         **recognition,
@@ -424,6 +442,7 @@ def format_table(per_object: dict[str, dict[str, Any]], overall: dict[str, Any])
         ("state deg", "state_deg_median", "{:.2f}"),
         ("state mm", "state_mm_median", "{:.1f}"),
         ("force rmse/peak", "force_rmse_ratio_median", "{:.1%}"),
+        ("force moving", "force_rmse_moving_ratio_median", "{:.1%}"),
         ("exec ok", "execution_success", "{:.0%}"),
         ("recog top1", "recognition_top1", "{:.0%}"),
     ]

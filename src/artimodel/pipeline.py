@@ -58,6 +58,10 @@ class BuildParams:
         Use at most this many frames, evenly spread (None: all).
     learn_force : bool
         Learn the force policy from the demonstrations (when there are at least two).
+    force_velocity_input : bool
+        Learn the force as a function of the joint state and velocity (default), not of the state
+        alone as the paper does (``haptics.policy``): demonstrations move at different speeds and
+        a door's damping and inertia make the force depend on it.
     max_path_score : float
         One joint "explains" the demonstrations when the RMS deviation of all their handle samples
         from it is at most this fraction of the travel; then node traces that suggest several
@@ -73,6 +77,7 @@ class BuildParams:
     joint_method: str = "bic"
     max_frames: int | None = None
     learn_force: bool = True
+    force_velocity_input: bool = True
     max_path_score: float = 0.08
     random_state: int = 0
 
@@ -361,7 +366,12 @@ def build_model(
         from .haptics import demonstration_states, fit_force_policy
 
         rep.demo_states = demonstration_states(joints[0], demos)
-        policy = fit_force_policy(joints[0], demos, random_state=params.random_state)
+        policy = fit_force_policy(
+            joints[0],
+            demos,
+            velocity_input=params.force_velocity_input,
+            random_state=params.random_state,
+        )
     elif params.learn_force and len(joints) > 1:
         rep.notes.append("force policy not learned: learned for single-joint objects only")
     rep.timings["haptics"] = time.perf_counter() - t0

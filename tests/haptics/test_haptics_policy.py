@@ -20,15 +20,19 @@ from artimodel.io.recording import Demonstration
 from artimodel.types import ArticulatedModel
 
 
-def _phase_rmse(policy, truths):
-    """RMSE of the policy mean against the true required force, and the peak, per phase."""
+def _phase_rmse(policy, truths, moving_only=False):
+    """RMSE of the policy mean against the true required force, and the peak, per phase (a
+    velocity-conditioned policy is queried at the true velocity)."""
     out = {}
     for phase in PHASES:
         err, peak = [], 0.0
         for tr in truths:
             s = tr.state[:, 0]
+            v = np.gradient(s, tr.t)
             m = label_phases(s) == (1 if phase == "open" else -1)
-            pred, _ = policy.predict_batch(s[m], phase)
+            if moving_only:
+                m &= np.abs(v) > 0.1 * np.abs(v).max()
+            pred, _ = policy.predict_batch(s[m], phase, v[m] if policy.velocity_input else None)
             err.append(pred - tr.required_force[m])
             peak = max(peak, float(np.linalg.norm(tr.required_force[m], axis=1).max()))
         e = np.concatenate(err)
@@ -74,6 +78,44 @@ def test_policy_on_dynamic_demos_is_near_the_best_state_only_fit():
     got, best = _phase_rmse(policy, truths), _phase_rmse(floor, truths)
     for phase in PHASES:
         assert got[phase][0] <= 1.4 * best[phase][0] + 0.01 * got[phase][1], (phase, got, best)
+
+
+def test_velocity_conditioned_policy_follows_the_speed_of_each_demonstration():
+    """Damping and inertia make the force depend on the speed; demonstrations at speeds 0.8..1.3
+    differ at the same state. The (state, velocity) policy follows each one while the object
+    moves, within 5% of the peak, where the state-only policy cannot (it learns their average)."""
+    mech = door_mechanism(damping=12.0)
+    demos, truths = synthetic_demonstrations(mech, n_demos=3, seed=3)
+    state_only = fit_force_policy(mech.joint, demos)
+    with_v = fit_force_policy(mech.joint, demos, velocity_input=True)
+    assert with_v.velocity_input and not state_only.velocity_input
+    got = _phase_rmse(with_v, truths, moving_only=True)
+    base = _phase_rmse(state_only, truths, moving_only=True)
+    for phase in PHASES:
+        rmse, peak = got[phase]
+        assert rmse <= 0.05 * peak, (phase, got)
+        assert rmse < 0.7 * base[phase][0], (phase, got, base)
+    # faster -> more force along the motion, at the same state
+    s = 0.5 * (mech.joint.lower + mech.joint.upper)
+    v_demo = with_v.info["open_speed"] * with_v.phase_sign("open")
+    slow, _ = with_v.predict(s, "open", 0.7 * v_demo)
+    fast, _ = with_v.predict(s, "open", 1.2 * v_demo)
+    assert np.linalg.norm(fast) > np.linalg.norm(slow)
+    # without a velocity: the marginal over (state, force), close to the state-only policy
+    avg, _ = with_v.predict_batch(np.linspace(0.2, 1.0, 9), "open")
+    ref, _ = state_only.predict_batch(np.linspace(0.2, 1.0, 9), "open")
+    assert np.sqrt(((avg - ref) ** 2).sum(axis=1).mean()) < 0.05 * got["open"][1]
+    # the profile uses the demonstrated speed unless told; round trip stays exact
+    prof = with_v.profile(0.14, "open-close", speed=0.5)
+    assert prof.states[0] == pytest.approx(0.14)
+    back = ForcePolicy.from_dict(json.loads(json.dumps(with_v.to_dict())))
+    assert back == with_v and back.velocity_input
+    with pytest.raises(HapticsError, match="times_list"):
+        fit_force_policy_from_states(
+            [t.state[:, 0] for t in truths], [t.required_force for t in truths], velocity_input=True
+        )
+    with pytest.raises(HapticsError, match="positive finite speed"):
+        with_v.profile(0.14, speed=-1.0)
 
 
 def test_covariance_is_positive_definite_and_reflects_noise(door):

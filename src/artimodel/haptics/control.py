@@ -260,6 +260,8 @@ class PolicyController:
         if self.done:
             return np.zeros(3)
         self.log.append((float(t), s, self.phase))
+        # the force of the state (averaged over the demonstrated speeds): a velocity-conditioned
+        # policy fed the measured velocity would push harder the faster the object moves
         f_ff, _ = self.policy.predict(s, self.phase)
         if not self.feedback:
             self._t_prev = float(t)

@@ -12,6 +12,13 @@ Learning pipeline (:func:`fit_force_policy`):
    same;
 4. per phase, a GMM by EM with the component count chosen by BIC, and GMR (``gmr``).
 
+With ``velocity_input=True`` (beyond the paper) the input is the pair (state, joint velocity): the
+force a door needs depends on how fast it is moved (viscous damping, inertia), and demonstrations
+move at different speeds, so a function of the state alone can only give their average. Step 3 then
+skips DTW (which averages exactly those timing differences away) and resamples state, force and
+velocity on the state grid. A query without a velocity conditions on the state alone, through the
+mixture's exact marginal over (state, force): the force averaged over the demonstrated speeds.
+
 Forces are those of the demonstration files: the force on the object (handle), world frame, [N].
 """
 
@@ -66,61 +73,106 @@ def _floats(x: Any) -> Any:
     return np.asarray(x, dtype=np.float64).tolist()
 
 
+def _check_range(r: ArrayLike, what: str) -> NDArray[np.float64]:
+    r = np.asarray(r, dtype=np.float64).reshape(-1)
+    if r.shape != (2,) or not r[0] <= r[1]:
+        raise HapticsError(f"Expected a {what} [lo, hi], got {r.tolist()}")
+    return r
+
+
 @dataclass(eq=False)
 class PhaseModel:
-    """The Gaussian mixture of one phase over (state, fx, fy, fz).
+    """The Gaussian mixture of one phase over (state, fx, fy, fz), or (state, velocity, fx, fy, fz)
+    when ``velocity_range`` is set.
 
     Attributes
     ----------
     priors : ndarray, shape (n_components,)
-    means : ndarray, shape (n_components, 4)
-    covariances : ndarray, shape (n_components, 4, 4)
+    means : ndarray, shape (n_components, n_in + 3)
+    covariances : ndarray, shape (n_components, n_in + 3, n_in + 3)
     state_range : ndarray, shape (2,)
         Demonstrated states of the phase [lo, hi].
+    velocity_range : ndarray, shape (2,), or None
+        Demonstrated joint velocities of the phase [lo, hi] [state unit / s]; None for a policy
+        of the state alone (n_in = 1).
     """
 
     priors: NDArray[np.float64]
     means: NDArray[np.float64]
     covariances: NDArray[np.float64]
     state_range: NDArray[np.float64]
+    velocity_range: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         self.priors = np.asarray(self.priors, dtype=np.float64).reshape(-1)
         self.means = np.asarray(self.means, dtype=np.float64)
         self.covariances = np.asarray(self.covariances, dtype=np.float64)
-        self.state_range = np.asarray(self.state_range, dtype=np.float64).reshape(-1)
-        if self.state_range.shape != (2,) or not self.state_range[0] <= self.state_range[1]:
-            raise HapticsError(
-                f"Expected a phase state_range [lo, hi], got {self.state_range.tolist()}"
-            )
-        self._gmr: GaussianMixtureRegression | None = None
+        self.state_range = _check_range(self.state_range, "phase state_range")
+        if self.velocity_range is not None:
+            self.velocity_range = _check_range(self.velocity_range, "phase velocity_range")
+        self._gmr: dict[tuple[str, bool], GaussianMixtureRegression] = {}
 
-    def regressor(self, covariance_type: str = "mixture") -> GaussianMixtureRegression:
-        """The fitted GMR (clamping states to ``state_range``), built once."""
-        if self._gmr is None or self._gmr.covariance_type != covariance_type:
-            self._gmr = GaussianMixtureRegression.from_params(
+    @property
+    def n_inputs(self) -> int:
+        """1 (state) or 2 (state, velocity)."""
+        return 1 if self.velocity_range is None else 2
+
+    def input_range(self) -> NDArray[np.float64]:
+        """Demonstrated input ranges, shape (n_inputs, 2)."""
+        if self.velocity_range is None:
+            return self.state_range[None, :]
+        return np.vstack([self.state_range, self.velocity_range])
+
+    def regressor(
+        self, covariance_type: str = "mixture", with_velocity: bool = False
+    ) -> GaussianMixtureRegression:
+        """The fitted GMR (clamping inputs to the demonstrated ranges), built once.
+
+        ``with_velocity=False`` conditions on the state alone: for a mixture over (state,
+        velocity, force) that is the GMR of its exact marginal over (state, force) (same priors,
+        the velocity row and column dropped), i.e. the force averaged over the demonstrated
+        speeds, the paper's f(s). ``with_velocity=True`` (velocity-conditioned models only)
+        conditions on both.
+        """
+        if with_velocity and self.n_inputs == 1:
+            raise HapticsError("Expected a velocity-conditioned phase model to query a velocity")
+        key = (covariance_type, bool(with_velocity))
+        if key not in self._gmr:
+            means, covs, n_in = self.means, self.covariances, self.n_inputs
+            if n_in == 2 and not with_velocity:
+                keep = np.r_[0, 2 : means.shape[1]]
+                means, covs, n_in = means[:, keep], covs[:, keep][:, :, keep], 1
+            self._gmr[key] = GaussianMixtureRegression.from_params(
                 self.priors,
-                self.means,
-                self.covariances,
-                state_range=self.state_range,
-                n_features_in=1,
+                means,
+                covs,
+                state_range=self.input_range()[:n_in],
+                n_features_in=n_in,
                 covariance_type=covariance_type,
                 out_of_range="clamp",
             )
-        return self._gmr
+        return self._gmr[key]
 
     @classmethod
     def from_regressor(cls, est: GaussianMixtureRegression) -> PhaseModel:
-        model = cls(est.priors_, est.means_, est.covariances_, est.state_range_[0])
-        return model
+        if est.n_features_in_ not in (1, 2):
+            raise HapticsError(
+                f"Expected a regressor of the state (1 input) or of the state and velocity (2), "
+                f"got {est.n_features_in_} inputs"
+            )
+        vel = est.state_range_[1] if est.n_features_in_ == 2 else None
+        return cls(est.priors_, est.means_, est.covariances_, est.state_range_[0], vel)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        d = {
             "priors": _floats(self.priors),
             "means": _floats(self.means),
             "covariances": _floats(self.covariances),
             "state_range": _floats(self.state_range),
         }
+        if self.velocity_range is not None:
+            d["velocity_range"] = _floats(self.velocity_range)
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], where: str = "force_policy phase") -> PhaseModel:
@@ -130,7 +182,13 @@ class PhaseModel:
         if missing:
             raise ModelFormatError(f"Expected fields {missing} in {where}, found only {sorted(d)}")
         try:
-            m = cls(d["priors"], d["means"], d["covariances"], d["state_range"])
+            m = cls(
+                d["priors"],
+                d["means"],
+                d["covariances"],
+                d["state_range"],
+                d.get("velocity_range"),
+            )
             m.regressor()  # validates shapes and positive definiteness
         except (HapticsError, ValueError) as exc:
             raise ModelFormatError(f"Invalid {where}: {exc}") from exc
@@ -231,7 +289,30 @@ class ForcePolicy:
         return float(self.state_range[0] if self.open_sign > 0 else self.state_range[1])
 
     # -- prediction -----------------------------------------------------------------------------
-    def predict(self, state: float, phase: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    @property
+    def velocity_input(self) -> bool:
+        """Whether the force depends on the joint velocity as well as on the state."""
+        return any(m.n_inputs == 2 for m in self.phases.values())
+
+    def phase_sign(self, phase: str) -> int:
+        """Sign of the joint velocity in a phase: +open_sign opening, -open_sign closing."""
+        return self.open_sign if phase == "open" else -self.open_sign
+
+    def _query(self, phase: str, states: ArrayLike, velocities: ArrayLike | None):
+        """The regressor and its inputs: (state, velocity) when a velocity is given to a
+        velocity-conditioned policy, else the state alone."""
+        m = _check_phase(phase, self.phases)
+        s = np.asarray(states, dtype=np.float64).reshape(-1)
+        if velocities is None or m.n_inputs == 1:
+            return m.regressor(self.covariance_type), s
+        v = np.broadcast_to(np.asarray(velocities, dtype=np.float64).reshape(-1), s.shape)
+        if not np.all(np.isfinite(v)):
+            raise HapticsError("Expected finite joint velocities, got NaN/Inf")
+        return m.regressor(self.covariance_type, with_velocity=True), np.column_stack([s, v])
+
+    def predict(
+        self, state: float, phase: str, velocity: float | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Expected force on the object at one joint state.
 
         Parameters
@@ -239,6 +320,10 @@ class ForcePolicy:
         state : float
             Joint state [rad or m]; clamped to the phase's demonstrated range.
         phase : {"open", "close"}
+        velocity : float, optional
+            Joint velocity [state unit / s] for a velocity-conditioned policy (clamped to the
+            demonstrated velocities). Without it (or for a policy of the state alone) the force
+            is the one averaged over the demonstrated speeds at that state.
 
         Returns
         -------
@@ -246,14 +331,18 @@ class ForcePolicy:
             World frame [N].
         cov : ndarray, shape (3, 3)
         """
-        est = _check_phase(phase, self.phases).regressor(self.covariance_type)
         if not math.isfinite(float(state)):
             raise HapticsError(f"Expected a finite joint state, got {state!r}")
-        mean, cov = est.predict(float(state), return_cov=True)
+        if velocity is None or not self.velocity_input:
+            est = _check_phase(phase, self.phases).regressor(self.covariance_type)
+            mean, cov = est.predict(float(state), return_cov=True)
+        else:
+            est, x = self._query(phase, [float(state)], [float(velocity)])
+            mean, cov = est.predict(x, return_cov=True)
         return mean[0], cov[0]
 
     def predict_batch(
-        self, states: ArrayLike, phase: str
+        self, states: ArrayLike, phase: str, velocities: ArrayLike | None = None
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Expected forces at many states of one phase.
 
@@ -261,15 +350,16 @@ class ForcePolicy:
         ----------
         states : array-like, shape (n_points,)
         phase : {"open", "close"}
+        velocities : array-like, shape (n_points,) or scalar, optional
+            Joint velocities for a velocity-conditioned policy (see :meth:`predict`).
 
         Returns
         -------
         means : ndarray, shape (n_points, 3)
         covs : ndarray, shape (n_points, 3, 3)
         """
-        est = _check_phase(phase, self.phases).regressor(self.covariance_type)
-        s = np.asarray(states, dtype=np.float64).reshape(-1)
-        return est.predict(s, return_cov=True)
+        est, x = self._query(phase, states, velocities)
+        return est.predict(x, return_cov=True)
 
     def profile(
         self,
@@ -278,6 +368,7 @@ class ForcePolicy:
         n_points: int = 200,
         open_state: float | None = None,
         closed_state: float | None = None,
+        speed: float | None = None,
     ) -> Profile:
         """Generalise the policy to a task that starts at ``current_state`` (paper Fig. 8).
 
@@ -296,6 +387,10 @@ class ForcePolicy:
         open_state, closed_state : float, optional
             Ends of the task (e.g. the joint's limits); default the demonstrated range. Beyond the
             demonstrated range the force is that of its nearest end.
+        speed : float, optional
+            Joint speed the task will be carried out at [state unit / s], for a
+            velocity-conditioned policy (default: the force averaged over the demonstrated
+            speeds); ignored by a policy of the state alone.
 
         Returns
         -------
@@ -307,6 +402,8 @@ class ForcePolicy:
             raise HapticsError(f"Expected a finite current joint state, got {current_state!r}")
         if int(n_points) < 4:
             raise HapticsError(f"Expected n_points >= 4, got {n_points!r}")
+        if speed is not None and not (math.isfinite(float(speed)) and float(speed) > 0):
+            raise HapticsError(f"Expected a positive finite speed, got {speed!r}")
         s_open = self.open_state if open_state is None else float(open_state)
         s_closed = self.closed_state if closed_state is None else float(closed_state)
         s0 = float(np.clip(current_state, min(s_open, s_closed), max(s_open, s_closed)))
@@ -328,7 +425,8 @@ class ForcePolicy:
         S, F, C, P = [], [], [], []
         for (phase, a, b), c in zip(legs, counts, strict=False):
             s = np.linspace(a, b, int(c))
-            m, cov = self.predict_batch(s, phase)
+            v = None if speed is None else self.phase_sign(phase) * float(speed)
+            m, cov = self.predict_batch(s, phase, v)
             S.append(s)
             F.append(m)
             C.append(cov)
@@ -498,6 +596,7 @@ def fit_force_policy_from_states(
     random_state: int | None = 0,
     times_list: list[ArrayLike] | None = None,
     despike: float | None = 8.0,
+    velocity_input: bool = False,
     progress: ProgressFn | None = None,
 ) -> ForcePolicy:
     """Learn a force policy from per-demonstration joint states and forces.
@@ -516,7 +615,7 @@ def fit_force_policy_from_states(
     n_grid : int
         Points of the uniform state grid of each phase (0: no resampling; all samples are used).
     n_components : int or None
-        Gaussians per phase; None chooses by BIC.
+        Gaussians per phase; None chooses by ``selection``.
     max_components, reg_covar, n_init, covariance_type, random_state
         Passed to :class:`GaussianMixtureRegression`.
     hysteresis : float, optional
@@ -528,6 +627,9 @@ def fit_force_policy_from_states(
         Force samples further than ``despike`` robust standard deviations (1.4826 MAD of the
         residual) from a 51-sample running median are replaced by that median before learning
         (sensor spikes, impacts); None keeps every sample.
+    velocity_input : bool
+        Learn the force as a function of (state, joint velocity) instead of the state alone (see
+        the module docstring; needs ``times_list``; ``align`` is then not used).
     progress : callable, optional
 
     Returns
@@ -548,6 +650,11 @@ def fit_force_policy_from_states(
     speeds: dict[str, list[float]] = {p: [] for p in PHASES}
     if times_list is not None and len(times_list) != len(S):
         raise HapticsError(f"Expected {len(S)} time arrays, got {len(times_list)}")
+    if velocity_input and times_list is None:
+        raise HapticsError(
+            "Expected times_list with velocity_input=True (the joint velocity is computed from "
+            "the sample times); pass the demonstrations' times or velocity_input=False"
+        )
     for k, s in enumerate(S):
         v = None
         if times_list is not None:
@@ -556,7 +663,10 @@ def fit_force_policy_from_states(
                 raise HapticsError(f"Expected {len(s)} times in demonstration {k}, got {len(tk)}")
             v = joint_velocity(tk, s)
         for seg in split_phases(s, hysteresis=hysteresis, direction=sign, demo=k):
-            segs[seg.phase].append((s[seg.slice], F[k][seg.slice]))
+            f = F[k][seg.slice]
+            if velocity_input:  # carried as a 4th column through the grid resampling
+                f = np.column_stack([f, v[seg.slice]])
+            segs[seg.phase].append((s[seg.slice], f))
             if v is not None:
                 speeds[seg.phase].append(float(np.median(np.abs(v[seg.slice]))))
     for phase in PHASES:
@@ -571,11 +681,12 @@ def fit_force_policy_from_states(
         "align": bool(align),
         "n_grid": int(n_grid),
         "n_despiked": int(n_spikes),
+        "velocity_input": bool(velocity_input),
     }
     for pi, phase in enumerate(PHASES):
         report(progress, f"force policy: {phase}", pi / len(PHASES))
         pairs = segs[phase]
-        if align and len(pairs) >= 2:
+        if align and not velocity_input and len(pairs) >= 2:
             aligned = align_to_reference([p[0] for p in pairs], [p[1] for p in pairs])
             pairs = [(aligned.states[k], aligned.forces[k]) for k in range(len(pairs))]
         if n_grid:
@@ -583,8 +694,9 @@ def fit_force_policy_from_states(
             hi = max(float(p[0].max()) for p in pairs)
             grid = np.linspace(lo, hi, int(n_grid))
             pairs = [resample_on_state_grid(s, f, grid) for s, f in pairs]
-        X = np.concatenate([p[0] for p in pairs])
-        Y = np.concatenate([p[1] for p in pairs])
+        Xs = [p[0] if not velocity_input else np.column_stack([p[0], p[1][:, 3]]) for p in pairs]
+        Ys = [p[1][:, :3] for p in pairs]
+        X, Y = np.concatenate(Xs), np.concatenate(Ys)
         est = GaussianMixtureRegression(
             n_components=n_components,
             max_components=max_components,
