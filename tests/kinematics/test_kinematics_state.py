@@ -45,6 +45,41 @@ def test_revolute_plate_state_within_1_degree_over_random_states():
     assert max(errs) <= 2.0
 
 
+def test_reference_accumulates_a_link_the_reference_frame_barely_shows():
+    """The plate's outer half is hidden in the frame with the most points (the reference): the
+    other frames complete it, so a frame that shows only the outer half is still estimated."""
+    rng = np.random.default_rng(3)
+    joint = _door_joint()
+    angles = np.radians([0.0, 20.0, 40.0, 60.0, 80.0])
+    clouds = []
+    for k, a in enumerate(angles):
+        pts, lab = plate_cloud(rng, a, AXIS, ORIGIN, n=800 if k else 2000)
+        if k == 0:  # hide the plate's outer half (distance from the axis > 0.3 m)
+            r = np.linalg.norm(np.cross(pts - ORIGIN, AXIS), axis=1)
+            pts = pts[(lab < 0) | (r < 0.3)]
+        clouds.append(pts)
+    old = make_state_reference(clouds, angles[:, None], [joint], accumulate=False)
+    new = make_state_reference(clouds, angles[:, None], [joint])
+    assert old[2][0] == 0.0 and new[2][0] == 0.0  # the big frame is the reference
+    r_old = np.linalg.norm(np.cross(old[0][old[1] == 0] - ORIGIN, AXIS), axis=1)
+    r_new = np.linalg.norm(np.cross(new[0][new[1] == 0] - ORIGIN, AXIS), axis=1)
+    assert r_old.max() < 0.32 and r_new.max() > 0.55  # the outer half is back, where it belongs
+    # every accumulated moving point lies on the plate at the reference state
+    truth, tl = plate_cloud(rng, 0.0, AXIS, ORIGIN, n=4000, noise_m=0.0)
+    from scipy.spatial import cKDTree
+
+    d = cKDTree(truth[tl == 0]).query(new[0][new[1] == 0])[0]
+    assert np.percentile(d, 95) < 0.02
+    errs = []
+    for th in np.radians([15.0, 35.0, 55.0, 70.0]):
+        obs, lab = plate_cloud(rng, th, AXIS, ORIGIN, n=800)
+        r = np.linalg.norm(np.cross(obs - ORIGIN, AXIS), axis=1)
+        obs = obs[(lab < 0) | (r > 0.3)]  # only the outer half in view
+        s = estimate_joint_state([joint], *new, obs)
+        errs.append(abs(math.degrees(s[0] - th)))
+    assert max(errs) <= 1.5, errs
+
+
 def test_prismatic_state_within_5_mm():
     rng = np.random.default_rng(1)
     d = unit([1.0, 0.2, 0.0])

@@ -266,6 +266,7 @@ def make_state_reference(
     max_points: int = 3000,
     voxel_m: float | None = None,
     n_test_frames: int = 4,
+    accumulate: bool = True,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
     """Build the reference for :func:`estimate_joint_state` from object clouds of several frames.
 
@@ -274,6 +275,14 @@ def make_state_reference(
     each test frame's states as static (-1) or as carried by joint k, the label whose moved point
     lies nearest to that frame's cloud (median over ``n_test_frames`` frames whose states differ
     most from the reference's). Points that no motion distinguishes (on an axis) stay static.
+
+    With ``accumulate``, the moving links are then completed from every other frame: a link seen
+    edge-on or half occluded in the reference frame (a tap's lever: 18 of 744 points) is seen
+    better in others. A point of frame i farther than 1.5 voxels from the static reference is
+    moved back to the reference states through the joint hypothesis that brings it nearest to
+    that link's points (within 3 voxels); it is kept when a point of another frame lies within 1.5
+    voxels of it (a one-frame point is noise, a robot remnant or a mislabel). Links grow from their
+    reference points, pass after pass, until no voxel is added.
 
     Parameters
     ----------
@@ -351,7 +360,96 @@ def make_state_reference(
     static_err = med[0]
     best_err = med[best, np.arange(len(ref))]
     lab = np.where(static_err - best_err > 0.5 * vox, np.asarray(hyps)[best], -1).astype(np.int64)
+    if accumulate:
+        ref, lab = _accumulate_moving_links(cl, fs, joints, ref, lab, rs, usable, vox, max_points)
     return ref, lab, rs
+
+
+def _accumulate_moving_links(
+    clouds: list[NDArray[np.float64]],
+    fs: NDArray[np.float64],
+    joints: list[Joint],
+    ref: NDArray[np.float64],
+    lab: NDArray[np.int64],
+    rs: NDArray[np.float64],
+    usable: NDArray[np.bool_],
+    vox: float,
+    max_points: int,
+    max_passes: int = 30,
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Complete the reference's moving links with the other frames' points (see
+    :func:`make_state_reference`), growing each link from its reference points, at most 3 voxels
+    per pass. Returns the new reference points and labels."""
+    links = [k for k in range(len(joints)) if np.any(lab == k)]
+    static = ref[lab < 0]
+    if not links:
+        return ref, lab
+    tree_static = cKDTree(static) if len(static) else None
+    # every frame's non-static points, moved back to the reference states by each link's joints
+    back: dict[int, list[NDArray[np.float64]]] = {k: [] for k in links}
+    frame_of: list[NDArray[np.int64]] = []
+    for i, c in enumerate(clouds):
+        if not usable[i] or np.allclose(fs[i], rs):
+            continue
+        cand = c if tree_static is None else c[tree_static.query(c, k=1)[0] > 1.5 * vox]
+        if len(cand) == 0:
+            continue
+        for k in links:
+            back[k].append(pose_points(joints, cand, np.full(len(cand), k), fs[i], rs))
+        frame_of.append(np.full(len(cand), i))
+    if not frame_of:
+        return ref, lab
+    B = {k: np.concatenate(back[k]) for k in links}
+    Fr = np.concatenate(frame_of)
+    known = {k: ref[lab == k] for k in links}
+    for _ in range(max_passes):
+        best_d = np.full(len(Fr), np.inf)
+        best_k = np.full(len(Fr), -1)
+        for k in links:
+            d = cKDTree(known[k]).query(B[k], k=1)[0]
+            better = d < best_d
+            best_d[better], best_k[better] = d[better], k
+        grown = False
+        for k in links:
+            m = (best_k == k) & (best_d <= 3.0 * vox)
+            if not m.any():
+                continue
+            P, F = B[k][m], Fr[m]
+            # kept when a point of another frame lies within 1.5 voxels
+            good = np.zeros(len(P), dtype=bool)
+            for i in np.unique(F):
+                mine = np.equal(F, i)
+                if mine.all():
+                    continue
+                good[mine] = cKDTree(P[~mine]).query(P[mine], k=1)[0] <= 1.5 * vox
+            if not good.any():
+                continue
+            cent, _ = voxel_downsample(P[good], vox)
+            new = cent[cKDTree(known[k]).query(cent, k=1)[0] > vox]
+            if len(new):
+                known[k] = np.vstack([known[k], new])
+                grown = True
+        if not grown:
+            break
+    # the reference frame's own points stay (the others carry their frame's state error): only
+    # what the reference frame does not show (farther than 2 voxels from its points) is added
+    added_p, added_l = [], []
+    for k in links:
+        orig = ref[lab == k]
+        grown = known[k][len(orig) :]
+        q = voxel_downsample(grown, vox)[0] if len(grown) else grown
+        if len(q):
+            q = q[cKDTree(orig).query(q, k=1)[0] > 2.0 * vox]
+        added_p.append(q)
+        added_l.append(np.full(len(q), k, dtype=np.int64))
+    ap, al = np.vstack(added_p), np.concatenate(added_l)
+    room = max(0, max_points - len(ref))
+    if len(ap) > room:
+        idx = np.sort(np.random.default_rng(0).choice(len(ap), room, replace=False))
+        ap, al = ap[idx], al[idx]
+    pts = np.vstack([ref, ap])
+    labs = np.concatenate([lab, al])
+    return pts, labs
 
 
 def states_at_times(
