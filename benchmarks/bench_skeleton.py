@@ -1,12 +1,14 @@
 """Speed of the vision pipeline (paper section 2.1) on one core.
 
-    .venv/bin/python benchmarks/bench_skeleton.py [--repeats 7] [--quick]
+    .venv/bin/python benchmarks/bench_skeleton.py [--repeats 7] [--quick] [--frames-only]
+        [--self-filter SEEDS] [--accuracy SEEDS]
 
 Prints, for object clouds of 5k, 20k and 50k points (a synthetic L of 2 cm tubes and the 1.0 x
 0.9 m door plate, Kinect noise), the median time of each stage of ``extract_skeleton``, then the
 whole frame from depth PNG to topology (read PNG, back-projection, voxel grid, robot self-filter,
-RANSAC planes, clustering, skeleton) on a synthetic scene and, when PyBullet is installed, on a
-simulated car_door / phone_arm frame with the arm in view. Times are medians of ``--repeats`` runs;
+RANSAC planes, clustering, skeleton; the segmentation's stages from ``ObjectCloud.timings``) on a
+synthetic scene and, when PyBullet is installed, on a simulated car_door / phone_arm frame with
+the arm in view. Times are medians of ``--repeats`` runs;
 "cpu" is process time (what one core spends: robust to other load on the machine), "wall" the
 elapsed time. The anchor is numpy sorting 1e6 floats, measured in the same run, so runs on
 different machines compare as ratios. If pc-skeletor is importable its time on the same 5k cloud is
@@ -113,10 +115,11 @@ def _stage_table(kind: str, sizes, repeats: int, anchor: float) -> None:
 
 
 def _frame_rows(repeats: int, anchor: float) -> None:
-    print(f"\nwhole frame, depth PNG -> topology (median of {repeats}), ms")
+    print(f"\nwhole frame, depth PNG -> topology (median of {repeats}), ms cpu")
     print(
-        f"{'frame':<28} {'n_obj':>6} {'read+pts':>9} {'segment':>8} {'skeleton':>9} "
-        f"{'total cpu':>9} {'wall':>7} {'x anchor':>8}  result"
+        f"{'frame':<28} {'n_obj':>6} {'read+pts':>9} {'segment':>8} {'(voxels':>8} {'robot':>6} "
+        f"{'planes':>6} {'clust)':>6} {'skeleton':>9} {'total cpu':>9} {'wall':>7} "
+        f"{'x anchor':>8}  result"
     )
     frames = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -150,7 +153,18 @@ def _frame_rows(repeats: int, anchor: float) -> None:
                 return object_cloud_from_depth(depth_m, intr_f, T, robot=robot)
 
             c_read, _, depth_m = _median_times(read, repeats)
-            c_seg, _, cloud = _median_times(lambda d=depth_m: seg(d), repeats)
+            stage_runs = []
+
+            def seg_once(d=depth_m, runs=stage_runs):
+                out = seg(d)
+                runs.append(getattr(out, "timings", {}))
+                return out
+
+            c_seg, _, cloud = _median_times(seg_once, repeats)
+            st = {
+                k: float(np.median([r.get(k, np.nan) for r in stage_runs[1:]]))
+                for k in ("voxels", "robot_filter", "planes", "clusters")
+            }
             c_sk, _, res = _median_times(
                 lambda c=cloud, T=T: extract_skeleton(
                     c.points, base_normal=c.base_normal, view_point=np.asarray(T)[:3, 3]
@@ -161,6 +175,8 @@ def _frame_rows(repeats: int, anchor: float) -> None:
             sk = res.skeleton
             print(
                 f"{label:<28} {len(cloud.points):>6} {1e3 * c_read:>9.1f} {1e3 * c_seg:>8.1f} "
+                f"{1e3 * st['voxels']:>8.1f} {1e3 * st['robot_filter']:>6.1f} "
+                f"{1e3 * st['planes']:>6.1f} {1e3 * st['clusters']:>6.1f} "
                 f"{1e3 * c_sk:>9.1f} {1e3 * c_all:>9.1f} {1e3 * w_all:>7.1f} "
                 f"{c_all / anchor:>8.2f}  {len(sk.lines)} lines {sk.n_roots} roots "
                 f"{sk.n_links} links"
@@ -240,10 +256,59 @@ def _accuracy(seeds: int) -> None:
     )
 
 
+def _self_filter(seeds: int) -> None:
+    """Self-filter against the simulator's mask: robot points removed, object points lost."""
+    try:
+        from artimodel.geometry import points_from_depth
+        from artimodel.sim import BUILTIN_OBJECTS, make_world, render_frame
+        from artimodel.vision import RobotPose, object_cloud_from_points
+    except Exception as exc:  # noqa: BLE001 - the simulator is optional here
+        print(f"\nself-filter: simulator not available ({type(exc).__name__}: {exc})")
+        return
+    print(
+        f"\nself-filter on simulated frames (arm grasping the handle; seeds 0..{seeds - 1}); "
+        "state = fraction of the joint range (0 = grasp onset)"
+    )
+    print(
+        f"{'object':<14} {'state':>5} {'seed':>4} {'robot removed %':>16} {'object lost %':>14} "
+        f"{'lost, no view_point %':>22}"
+    )
+    for name in BUILTIN_OBJECTS:
+        world = make_world(name, None, None)
+        lo, hi = world.state_limits()
+        world.close()
+        for frac in (0.0, 0.3):
+            for seed in range(seeds):
+                depth, intr, T, mask, q = render_frame(name, list(lo + frac * (hi - lo)), seed=seed)
+                pts, pix = points_from_depth(depth, intr, T)
+                lab = mask[pix[:, 0], pix[:, 1]]
+                robot = RobotPose.from_meta({"urdf": "kuka_iiwa/model.urdf"}, q)
+                c = object_cloud_from_points(pts, robot=robot, view_point=T[:3, 3])
+                iso = object_cloud_from_points(pts, robot=robot)
+                rob, obj = lab == 1, lab >= 10
+                print(
+                    f"{name:<14} {frac:>5.1f} {seed:>4} {100 * c.robot_mask[rob].mean():>16.2f} "
+                    f"{100 * c.robot_mask[obj].mean():>14.2f} "
+                    f"{100 * iso.robot_mask[obj].mean():>22.2f}"
+                )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--quick", action="store_true", help="5k points only, 3 repeats")
+    ap.add_argument(
+        "--self-filter",
+        type=int,
+        default=0,
+        metavar="SEEDS",
+        help="only the self-filter table on simulated frames over SEEDS noise seeds",
+    )
+    ap.add_argument(
+        "--frames-only",
+        action="store_true",
+        help="only the whole-frame table (depth PNG -> topology)",
+    )
     ap.add_argument(
         "--accuracy",
         type=int,
@@ -260,6 +325,12 @@ def main() -> None:
         f"on {os.cpu_count()} cores; BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}"
     )
     sizes = [5000] if args.quick else [5000, 20000, 50000]
+    if args.self_filter:
+        _self_filter(args.self_filter)
+        return
+    if args.frames_only:
+        _frame_rows(repeats, anchor)
+        return
     pts5k = _stage_table("L", sizes, repeats, anchor)
     _stage_table("door", sizes, repeats, anchor)
     _frame_rows(repeats, anchor)

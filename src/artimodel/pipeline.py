@@ -62,6 +62,10 @@ class BuildParams:
         Learn the force as a function of the joint state and velocity (default), not of the state
         alone as the paper does (``haptics.policy``): demonstrations move at different speeds and
         a door's damping and inertia make the force depend on it.
+    refine_trace_joints : bool
+        Refine the joints found on the skeleton node traces on the object clouds themselves
+        (``kinematics.refine``: the moving link is rigid, while skeleton nodes slide along it),
+        single joints only. They are the model's joints when there are no demonstrations.
     max_path_score : float
         One joint "explains" the demonstrations when the RMS deviation of all their handle samples
         from it is at most this fraction of the travel; then node traces that suggest several
@@ -78,6 +82,7 @@ class BuildParams:
     max_frames: int | None = None
     learn_force: bool = True
     force_velocity_input: bool = True
+    refine_trace_joints: bool = True
     max_path_score: float = 0.08
     random_state: int = 0
 
@@ -193,7 +198,9 @@ def observe(
 
     params = params or BuildParams()
     t0 = time.perf_counter()
-    cloud = object_cloud_from_points(points_world, params.segmentation, robot=robot)
+    cloud = object_cloud_from_points(
+        points_world, params.segmentation, robot=robot, view_point=view_point
+    )
     try:
         result = extract_skeleton(
             cloud.points, params.skeleton, base_normal=cloud.base_normal, view_point=view_point
@@ -250,6 +257,7 @@ def build_model(
         fit_joint_from_demos,
         make_state_reference,
         path_score,
+        refine_joints_from_clouds,
         track_nodes,
     )
 
@@ -303,6 +311,22 @@ def build_model(
             n_joints = int(rep.trace_analysis.count.n_joints)
         except KinematicsError as exc:
             rep.notes.append(f"node traces gave no joint: {exc}")
+        if rep.trace_joints and params.refine_trace_joints:
+            t_ref = time.perf_counter()
+            refined, refined_states, rinfo = refine_joints_from_clouds(
+                rep.trace_joints,
+                [o.points for o in rep.observations],
+                rep.trace_analysis.frame_states,
+                random_state=params.random_state,
+                return_info=True,
+            )
+            rep.timings["refine"] = time.perf_counter() - t_ref
+            if rinfo.refined:
+                rep.trace_joints = refined
+                rep.trace_analysis.joints = refined
+                rep.trace_analysis.frame_states = refined_states
+            else:
+                rep.notes.append(f"trace joints not refined on the object clouds: {rinfo.reason}")
     else:
         rep.notes.append(
             f"skeletons in {n_good} frame(s) only: no node traces, no joint count from vision; "

@@ -56,22 +56,123 @@ def test_forward_kinematics_matches_pybullet(kuka):
         pb.disconnect(cid)
 
 
-def test_self_filter_removes_robot_keeps_the_rest(kuka):
+@pytest.fixture(scope="module")
+def fine():
+    """Reference surface: a 2.5 mm sampling of the same meshes (ground truth of distances)."""
+    return RobotModel.from_urdf("kuka_iiwa/model.urdf", sample_spacing=0.0025)
+
+
+def test_surface_samples_cover_the_meshes(kuka, fine):
+    """Every point of the surface lies within 0.6 spacing of a sample (no gaps) and each
+    sample's normal is the face normal (unit, across the local surface)."""
+    from scipy.spatial import cKDTree
+
+    q = np.zeros(7)
+    ref = fine.surface_points(q)
+    d, _ = cKDTree(kuka.surface_points(q)).query(ref)
+    assert np.percentile(d, 99.9) <= 0.6 * kuka.sample_spacing
+    for name, n in kuka.link_normals.items():
+        assert n.shape == kuka.link_points[name].shape
+        assert np.allclose(np.linalg.norm(n, axis=1), 1.0)
+
+
+def test_self_filter_isotropic_without_view_point(kuka, fine):
+    """No camera position: a margin_m (1 cm) ball around the surface."""
+    from scipy.spatial import cKDTree
+
     rng = np.random.default_rng(1)
     q = np.array([0.3, 0.5, -0.2, -1.2, 0.1, 0.8, 0.0])
     pose = RobotPose(kuka, q)
-    surf = kuka.surface_points(q)
-    robot_pts = surf[rng.choice(len(surf), 3000, replace=False)] + rng.normal(0, 0.004, (3000, 3))
-    # points 6 cm off the surface, along random directions, kept
-    far = surf[rng.choice(len(surf), 3000, replace=False)]
+    ref = fine.surface_points(q)
+    robot_pts = ref[rng.choice(len(ref), 3000, replace=False)] + rng.normal(0, 0.003, (3000, 3))
+    far = ref[rng.choice(len(ref), 6000, replace=False)]
+    off = far + 0.03 * rng.normal(size=far.shape)
+    d, _ = cKDTree(ref).query(off)
+    off = off[d > 0.015]  # 1.5 margins off the true surface: kept
+    mask = robot_point_mask(np.vstack([robot_pts, off]), pose)
+    assert mask[:3000].mean() >= 0.99  # N(0, 3 mm) per axis: the 1 cm margin is 3.3 sigma
+    assert mask[3000:].mean() <= 0.01
+
+
+def test_self_filter_follows_the_sensor_noise(kuka, fine):
+    """With the camera position the padding is the depth sensor's error ellipsoid: large along
+    the ray (3 sigma_z), a pixel across it. Robot points with Kinect axial noise are removed;
+    points 1 cm beside the arm's silhouette (surface normal across the ray; ~2 lateral
+    tolerances at 2 m) are kept, although an isotropic margin covering the same axial noise
+    would take them."""
     from scipy.spatial import cKDTree
 
-    off = far + 0.06 * rng.normal(size=far.shape) / 1.7
-    d, _ = cKDTree(surf).query(off)
-    off = off[d > 0.045]
-    mask = robot_point_mask(np.vstack([robot_pts, off]), pose)
-    assert mask[:3000].mean() >= 0.995
-    assert mask[3000:].mean() <= 0.01
+    rng = np.random.default_rng(2)
+    q = np.array([0.3, 0.5, -0.2, -1.2, 0.1, 0.8, 0.0])
+    pose = RobotPose(kuka, q)
+    cam = np.array([1.8, -0.9, 1.1])
+    params = SelfFilterParams()
+    # robot surface samples, Kinect axial noise along the ray
+    surf = kuka.surface_points(q)
+    Ts = kuka.link_transforms(q)
+    nrm = np.vstack([kuka.link_normals[n] @ Ts[n][:3, :3].T for n in kuka.link_points])
+    pick = rng.choice(len(surf), 4000, replace=False)
+    p, n = surf[pick], nrm[pick]
+    ray = p - cam
+    z = np.linalg.norm(ray, axis=1)
+    ray /= z[:, None]
+    sigma = params.sigma_z[0] + params.sigma_z[1] * (z - params.sigma_z[2]) ** 2
+    noisy = p + (rng.normal(size=len(p)) * sigma)[:, None] * ray
+    got = robot_point_mask(noisy, pose, view_point=cam)
+    assert got.mean() >= 0.99
+    # beside the silhouette: 1 cm along a normal that is across the ray, off the true surface
+    grazing = np.abs(np.einsum("ij,ij->i", n, ray)) < 0.15
+    ref = fine.surface_points(q)
+    side = np.vstack([p[grazing] + 0.01 * n[grazing], p[grazing] - 0.01 * n[grazing]])
+    d, _ = cKDTree(ref).query(side)
+    side = side[d >= 0.0095]
+    assert len(side) >= 100
+    kept = ~robot_point_mask(side, pose, view_point=cam)
+    assert kept.mean() >= 0.9
+    iso = ~robot_point_mask(side, pose, SelfFilterParams(margin_m=0.015))
+    assert iso.mean() <= 0.05  # an isotropic pad as wide as 3 sigma_z at 2 m eats them
+
+
+@pytest.fixture(scope="module")
+def grasp_frames():
+    """Simulated Kinect frames of phone_arm with the arm grasping the holder (labels from the
+    simulator's mask): at the grasp onset (both joints at 0, the holder against link 7) and
+    opened, two noise seeds each."""
+    pytest.importorskip("pybullet")
+    from artimodel.geometry import points_from_depth
+
+    try:
+        from artimodel.sim import render_frame
+    except Exception as exc:  # someone else's module
+        pytest.skip(f"simulator not importable: {exc}")
+    out = []
+    for states in ([0.0, 0.0], [0.6, 0.2]):
+        for seed in (0, 1):
+            try:
+                depth, intr, T, mask, q = render_frame("phone_arm", states, seed=seed)
+            except Exception as exc:
+                pytest.skip(f"simulator could not render phone_arm: {exc}")
+            pts, pix = points_from_depth(depth, intr, T)
+            out.append((states, seed, pts, mask[pix[:, 0], pix[:, 1]], q, T[:3, 3]))
+    return out
+
+
+def test_self_filter_on_simulated_grasp(grasp_frames, kuka):
+    """Against the simulator's mask: >= 99 % of the arm removed; of the grasped holder at most
+    1 % lost once the arm has moved it, at most 2.5 % at the grasp onset, where ~0.7 % of the
+    holder's visible surface lies within 4 mm of link 7 (the contact) and up to ~2 % within the
+    sensor's noise of it (measured for issue 3: lost points 2-9 mm from the arm, none a mixed
+    pixel). The isotropic fallback (no camera position) loses more, never less."""
+    for states, seed, pts, labels, q, cam in grasp_frames:
+        pose = RobotPose(kuka, q)
+        m = robot_point_mask(pts, pose, view_point=cam)
+        robot, obj = labels == 1, labels >= 10
+        assert m[robot].mean() >= 0.99, (states, seed)
+        lost = m[obj].mean()
+        assert lost <= (0.025 if max(states) == 0 else 0.01), (states, seed, lost)
+        iso = robot_point_mask(pts, pose)
+        assert iso[robot].mean() >= 0.99
+        assert iso[obj].mean() >= lost - 1e-3
 
 
 def test_bad_robot_input(kuka):
@@ -83,3 +184,7 @@ def test_bad_robot_input(kuka):
         RobotPose(kuka, np.zeros(3))
     with pytest.raises(InputError, match="positive self-filter margin"):
         SelfFilterParams(margin_m=0.0)
+    with pytest.raises(InputError, match="non-negative self-filter lateral_px"):
+        SelfFilterParams(lateral_px=-1.0)
+    with pytest.raises(InputError, match="view_point as 3 finite"):
+        robot_point_mask(np.zeros((4, 3)), RobotPose(kuka, np.zeros(7)), view_point=[0.0, 1.0])

@@ -55,7 +55,8 @@ def test_object_cloud_from_depth_same_as_points(scene):
     _, pts, depth, intr = scene
     a = object_cloud_from_depth(depth, intr, CAM)
     b = object_cloud_from_points(pts)
-    assert np.array_equal(a.points, b.points)
+    assert a.points.shape == b.points.shape
+    assert np.allclose(a.points, b.points, atol=1e-12)
 
 
 def test_bad_input_errors(scene):
@@ -78,3 +79,43 @@ def test_only_planes_no_object():
     pts, _ = points_from_depth(depth, sy.kinect_intrinsics(), CAM)
     with pytest.raises(VisionError, match="No points left|No object found"):
         object_cloud_from_points(pts)
+
+
+def test_voxel_grid_matches_voxel_downsample(scene):
+    from artimodel.geometry import voxel_downsample
+    from artimodel.vision.segmentation import voxel_grid
+
+    _, pts, _, _ = scene
+    for size in (0.01, 0.035):
+        a, ia = voxel_downsample(pts, size)
+        b, ib, counts = voxel_grid(pts, size)
+        assert np.array_equal(ia, ib)
+        assert np.allclose(a, b, atol=1e-12)
+        assert np.array_equal(counts, np.bincount(ia))
+
+
+def test_ransac_plane_recovers_a_noisy_plane():
+    from artimodel.vision import ransac_plane
+
+    rng = np.random.default_rng(3)
+    n_true = np.array([0.2, -0.3, 0.93])
+    n_true /= np.linalg.norm(n_true)
+    u = np.cross(n_true, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n_true, u)
+    st = rng.uniform(-1, 1, (30000, 2))
+    plane = st[:, :1] * u + st[:, 1:] * v + 0.4 * n_true + rng.normal(0, 0.004, (30000, 1)) * n_true
+    clutter = rng.uniform(-1, 1, (10000, 3))
+    n, d, inl = ransac_plane(np.vstack([plane, clutter]), 0.02, 120, rng)
+    assert np.degrees(np.arccos(abs(n @ n_true))) < 0.5
+    assert abs(abs(d) - 0.4) < 0.002
+    assert inl[:30000].mean() > 0.99
+
+
+def test_stage_timings_and_view_point(scene):
+    _, pts, _, _ = scene
+    oc = object_cloud_from_points(pts, view_point=CAM[:3, 3])
+    assert {"voxels", "robot_filter", "planes", "clusters", "total"} <= set(oc.timings)
+    assert oc.timings["total"] >= oc.timings["planes"] >= 0
+    with pytest.raises(InputError, match="view_point as 3 finite"):
+        object_cloud_from_points(pts, robot=None, view_point=[np.nan, 0.0, 1.0])

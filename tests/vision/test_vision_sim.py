@@ -26,7 +26,7 @@ def _frame(name, states):
     pts, pix = points_from_depth(depth, intr, T)
     labels = mask[pix[:, 0], pix[:, 1]]
     robot = RobotPose.from_meta({"urdf": "kuka_iiwa/model.urdf"}, q)
-    cloud = object_cloud_from_points(pts, robot=robot)
+    cloud = object_cloud_from_points(pts, robot=robot, view_point=T[:3, 3])
     res = extract_skeleton(cloud.points, base_normal=cloud.base_normal, view_point=T[:3, 3])
     return cloud, labels, res.skeleton, joints
 
@@ -111,7 +111,8 @@ def test_phone_arm_recording_every_frame(phone_recording):
         pts = rec.points(i)
         _, pix = points_from_depth(rec.depth(i), rec.intrinsics, rec.meta.T_cam2world)
         labels = rec.mask(i)[pix[:, 0], pix[:, 1]]
-        cloud = object_cloud_from_points(pts, robot=robot)
+        eye = rec.meta.T_cam2world[:3, 3]
+        cloud = object_cloud_from_points(pts, robot=robot, view_point=eye)
         assert cloud.robot_mask[labels == 1].mean() >= 0.99, f"frame {i}"
         lost.append(cloud.robot_mask[labels >= 10].mean())
         sk = extract_skeleton(
@@ -124,7 +125,6 @@ def test_phone_arm_recording_every_frame(phone_recording):
         elbow_found += np.min(np.linalg.norm(links[:, :2] - elbow[:2], axis=1)) <= 0.02
     assert elbow_found >= rec.n_frames / 2
     assert junction_found >= rec.n_frames - 1
-    # while the arm grasps the small phone holder the 2 cm margin takes up to ~6 % of the
-    # object around the contact (the camera mount that sees link 2 past the arm also sees more
-    # of the holder next to the gripper)
-    assert np.median(lost) <= 0.035 and max(lost) <= 0.07, lost
+    # the padding follows the depth noise along the camera ray; at grasp onset, 1.2-2 % of the
+    # small phone holder lies within that padding of the gripper (0.7 % within 4 mm of it)
+    assert np.median(lost) <= 0.01 and max(lost) <= 0.025, lost

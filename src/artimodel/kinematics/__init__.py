@@ -18,6 +18,7 @@ from .joints import (
     fit_joints_from_traces,
     paper_type_rule,
 )
+from .refine import RefineInfo, refine_joints_from_clouds
 from .state import estimate_joint_state, make_state_reference, pose_points, states_at_times
 from .tracking import default_gate, track_nodes
 
@@ -35,6 +36,8 @@ __all__ = [
     "fit_joint_from_demos",
     "fit_joints_from_traces",
     "paper_type_rule",
+    "RefineInfo",
+    "refine_joints_from_clouds",
     "estimate_joint_state",
     "make_state_reference",
     "pose_points",

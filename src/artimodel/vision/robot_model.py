@@ -124,59 +124,139 @@ def _read_obj(path: Path) -> NDArray[np.float64]:
     return np.asarray(verts, dtype=np.float64)[np.asarray(faces)]
 
 
+def _split_triangles(
+    tri: NDArray[np.float64], max_edge: float
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Bisect every triangle at the midpoint of its longest edge until no edge is longer than
+    ``max_edge`` (slivers split along their length only).
+
+    Returns
+    -------
+    pieces : ndarray, shape (n_pieces, 3, 3)
+    parent : ndarray, shape (n_pieces,), int
+        Index of the input triangle each piece comes from.
+    """
+    out, out_id = [], []
+    todo, ids = tri, np.arange(len(tri))
+    for _ in range(64):
+        if len(todo) == 0:
+            break
+        e = np.stack(
+            [
+                np.linalg.norm(todo[:, 1] - todo[:, 0], axis=1),
+                np.linalg.norm(todo[:, 2] - todo[:, 1], axis=1),
+                np.linalg.norm(todo[:, 0] - todo[:, 2], axis=1),
+            ],
+            axis=1,
+        )
+        longest = np.argmax(e, axis=1)
+        done = e[np.arange(len(todo)), longest] <= max_edge
+        out.append(todo[done])
+        out_id.append(ids[done])
+        todo, ids, longest = todo[~done], ids[~done], longest[~done]
+        # rotate so that the longest edge is v0 -> v1, then split it at its midpoint
+        k = (longest[:, None] + np.arange(3)[None, :]) % 3
+        r = np.take_along_axis(todo, k[:, :, None], axis=1)
+        m = 0.5 * (r[:, 0] + r[:, 1])
+        todo = np.concatenate(
+            [np.stack([r[:, 0], m, r[:, 2]], axis=1), np.stack([m, r[:, 1], r[:, 2]], axis=1)]
+        )
+        ids = np.concatenate([ids, ids])
+    out.append(todo)
+    out_id.append(ids)
+    return np.concatenate(out), np.concatenate(out_id)
+
+
 def _sample_triangles(
-    tri: NDArray[np.float64], spacing: float, rng: np.random.Generator
-) -> NDArray[np.float64]:
-    """Area-weighted surface samples with about one sample per spacing^2, shape (n_samples, 3);
-    every vertex is kept too so small features are never missed."""
+    tri: NDArray[np.float64], spacing: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Surface samples of a triangle mesh with their face normals.
+
+    The triangles are bisected until no edge is longer than ``spacing``; one sample sits at the
+    centroid of every piece, so every point of the surface lies within about ``0.6 * spacing`` of
+    a sample (no gaps, unlike area-weighted random sampling) and each sample carries the exact
+    normal of its face.
+
+    Parameters
+    ----------
+    tri : ndarray, shape (n_triangles, 3, 3)
+    spacing : float
+        Longest edge of a piece [m].
+
+    Returns
+    -------
+    points : ndarray, shape (n_samples, 3)
+    normals : ndarray, shape (n_samples, 3)
+        Unit face normals (sign as the mesh's winding; the self-filter ignores the sign).
+    """
     if len(tri) == 0:
-        return np.zeros((0, 3))
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    n = int(math.ceil(area.sum() / spacing**2))
-    pts = [np.unique(tri.reshape(-1, 3), axis=0)]
-    if n > 0 and area.sum() > 0:
-        which = rng.choice(len(tri), size=n, p=area / area.sum())
-        u, v = rng.random(n), rng.random(n)
-        flip = u + v > 1
-        u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
-        pts.append(a[which] + u[:, None] * (b - a)[which] + v[:, None] * (c - a)[which])
-    return np.vstack(pts)
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ln = np.linalg.norm(n, axis=1)
+    ok = ln > 1e-14
+    tri, n = tri[ok], n[ok] / ln[ok, None]
+    pieces, parent = _split_triangles(tri, spacing)
+    return pieces.mean(axis=1), n[parent]
 
 
 def _primitive_points(
-    geom: ET.Element, spacing: float, rng: np.random.Generator
-) -> NDArray[np.float64] | None:
+    geom: ET.Element, spacing: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """Surface samples and unit normals of a URDF box, cylinder or sphere (shape (n, 3) each),
+    on a regular grid of about ``spacing``; None for other geometry."""
     box = geom.find("box")
     if box is not None:
-        sx, sy, sz = (float(v) for v in box.get("size", "0 0 0").split())
-        axes = [
-            np.linspace(-s / 2, s / 2, max(2, int(math.ceil(s / spacing)) + 1))
-            for s in (sx, sy, sz)
-        ]
-        g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-        half = np.array([sx, sy, sz]) / 2
-        on_face = np.any(np.isclose(np.abs(g), half), axis=1)
-        return g[on_face]
+        size = np.array([float(v) for v in box.get("size", "0 0 0").split()])
+        half = size / 2
+        pts, nrm = [], []
+        for ax in range(3):
+            u, v = [k for k in range(3) if k != ax]
+            nu = max(1, int(math.ceil(size[u] / spacing)))
+            nv = max(1, int(math.ceil(size[v] / spacing)))
+            gu = (np.arange(nu) + 0.5) / nu * size[u] - half[u]
+            gv = (np.arange(nv) + 0.5) / nv * size[v] - half[v]
+            U, V = (a.ravel() for a in np.meshgrid(gu, gv, indexing="ij"))
+            for sgn in (-1.0, 1.0):
+                p = np.zeros((len(U), 3))
+                p[:, u], p[:, v], p[:, ax] = U, V, sgn * half[ax]
+                q = np.zeros((len(U), 3))
+                q[:, ax] = sgn
+                pts.append(p)
+                nrm.append(q)
+        return np.vstack(pts), np.vstack(nrm)
     cyl = geom.find("cylinder")
     if cyl is not None:
         r, h = float(cyl.get("radius", 0)), float(cyl.get("length", 0))
         n_c = max(8, int(math.ceil(2 * math.pi * r / spacing)))
-        th = np.linspace(0, 2 * math.pi, n_c, endpoint=False)
-        zs = np.linspace(-h / 2, h / 2, max(2, int(math.ceil(h / spacing)) + 1))
+        th = (np.arange(n_c) + 0.5) * 2 * math.pi / n_c
+        n_z = max(1, int(math.ceil(h / spacing)))
+        zs = (np.arange(n_z) + 0.5) / n_z * h - h / 2
         side = np.column_stack(
-            [np.tile(r * np.cos(th), len(zs)), np.tile(r * np.sin(th), len(zs)), np.repeat(zs, n_c)]
+            [np.tile(r * np.cos(th), n_z), np.tile(r * np.sin(th), n_z), np.repeat(zs, n_c)]
         )
-        rr = np.linspace(0, r, max(2, int(math.ceil(r / spacing)) + 1))
-        disc = np.column_stack([np.outer(rr, np.cos(th)).ravel(), np.outer(rr, np.sin(th)).ravel()])
-        caps = np.vstack([np.column_stack([disc, np.full(len(disc), z)]) for z in (-h / 2, h / 2)])
-        return np.vstack([side, caps])
+        side_n = np.column_stack(
+            [np.tile(np.cos(th), n_z), np.tile(np.sin(th), n_z), np.zeros(len(side))]
+        )
+        n_r = max(1, int(math.ceil(r / spacing)))
+        disc = []
+        for k in range(n_r):  # rings of equal width, samples about spacing apart on each
+            rr = (k + 0.5) / n_r * r
+            m = max(1, int(math.ceil(2 * math.pi * rr / spacing)))
+            t = (np.arange(m) + 0.5) * 2 * math.pi / m
+            disc.append(np.column_stack([rr * np.cos(t), rr * np.sin(t)]))
+        disc = np.vstack(disc)
+        caps = [np.column_stack([disc, np.full(len(disc), z)]) for z in (-h / 2, h / 2)]
+        caps_n = [np.tile([0.0, 0.0, s], (len(disc), 1)) for s in (-1.0, 1.0)]
+        return np.vstack([side, *caps]), np.vstack([side_n, *caps_n])
     sph = geom.find("sphere")
     if sph is not None:
         r = float(sph.get("radius", 0))
         n = max(20, int(math.ceil(4 * math.pi * r**2 / spacing**2)))
-        v = rng.normal(size=(n, 3))
-        return r * v / np.linalg.norm(v, axis=1, keepdims=True)
+        k = np.arange(n) + 0.5  # Fibonacci sphere: even coverage
+        z = 1 - 2 * k / n
+        phi = math.pi * (1 + 5**0.5) * k
+        u = np.column_stack([np.sqrt(1 - z**2) * np.cos(phi), np.sqrt(1 - z**2) * np.sin(phi), z])
+        return r * u, u
     return None
 
 
@@ -207,6 +287,8 @@ class RobotModel:
         Surface samples of each link with geometry, in the link frame [m].
     sample_spacing : float
         Surface sample spacing [m].
+    link_normals : dict of str to ndarray, shape (n_samples, 3)
+        Unit surface normal at each sample, link frame (sign arbitrary).
     """
 
     name: str
@@ -214,7 +296,8 @@ class RobotModel:
     joints: list[_Joint]
     joint_names: list[str]
     link_points: dict[str, NDArray[np.float64]] = field(default_factory=dict)
-    sample_spacing: float = 0.01
+    sample_spacing: float = 0.005
+    link_normals: dict[str, NDArray[np.float64]] = field(default_factory=dict)
 
     @property
     def n_dof(self) -> int:
@@ -224,7 +307,7 @@ class RobotModel:
     def from_urdf(
         cls,
         urdf: str | os.PathLike[str],
-        sample_spacing: float = 0.01,
+        sample_spacing: float = 0.005,
         geometry: str = "visual",
         random_state: int = 0,
     ) -> RobotModel:
@@ -235,12 +318,15 @@ class RobotModel:
         urdf : path
             URDF file; a relative path that does not exist is looked up in pybullet_data.
         sample_spacing : float
-            Surface sample spacing [m] (mesh vertices are always kept as well).
+            Surface sample spacing [m]: mesh triangles are bisected until no edge is longer,
+            one sample (with its face normal) per piece; primitives on a grid of that step.
+            5 mm by default: with the normals the self-filter's surface distance is accurate to
+            well under a millimetre across a face, and the spacing only pads sharp edges.
         geometry : {"visual", "collision"}
             Which link geometry to sample (a depth camera sees the visual one); the other is used
             for links that lack the chosen kind.
         random_state : int
-            Seed of the area-weighted sampling.
+            Unused (the sampling is deterministic); kept for compatibility.
         """
         if geometry not in ("visual", "collision"):
             raise InputError(f"Expected geometry 'visual' or 'collision', got {geometry!r}")
@@ -251,7 +337,6 @@ class RobotModel:
             root = ET.parse(path).getroot()
         except ET.ParseError as exc:
             raise InputError(f"Cannot parse robot URDF {path}: {exc}") from exc
-        rng = np.random.default_rng(random_state)
         joints: list[_Joint] = []
         for j in root.findall("joint"):
             axis_el = j.find("axis")
@@ -289,8 +374,9 @@ class RobotModel:
                     frontier.append(j.child)
         other = "collision" if geometry == "visual" else "visual"
         link_points: dict[str, NDArray[np.float64]] = {}
+        link_normals: dict[str, NDArray[np.float64]] = {}
         for lk in root.findall("link"):
-            chunks = []
+            chunks, nchunks = [], []
             elems = lk.findall(geometry) or lk.findall(other)
             for el in elems:
                 geom = el.find("geometry")
@@ -309,14 +395,17 @@ class RobotModel:
                         )
                     tri = _read_stl(mpath) if mpath.suffix.lower() == ".stl" else _read_obj(mpath)
                     scale = np.array([float(v) for v in mesh.get("scale", "1 1 1").split()])
-                    pts = _sample_triangles(tri * scale, sample_spacing, rng)
+                    pts, nrm = _sample_triangles(tri * scale, sample_spacing)
                 else:
-                    pts = _primitive_points(geom, sample_spacing, rng)
-                    if pts is None:
+                    prim = _primitive_points(geom, sample_spacing)
+                    if prim is None:
                         continue
+                    pts, nrm = prim
                 chunks.append(pts @ T[:3, :3].T + T[:3, 3])
+                nchunks.append(nrm @ T[:3, :3].T)
             if chunks:
                 link_points[lk.get("name")] = np.vstack(chunks)
+                link_normals[lk.get("name")] = np.vstack(nchunks)
         movable = [j.name for j in tree_joints if j.type in ("revolute", "continuous", "prismatic")]
         return cls(
             name=root.get("name", path.stem),
@@ -325,6 +414,7 @@ class RobotModel:
             joint_names=movable,
             link_points=link_points,
             sample_spacing=float(sample_spacing),
+            link_normals=link_normals,
         )
 
     def link_transforms(
@@ -400,7 +490,7 @@ class RobotPose:
 
     @classmethod
     def from_meta(
-        cls, robot_meta: dict, joint_positions: ArrayLike, sample_spacing: float = 0.01
+        cls, robot_meta: dict, joint_positions: ArrayLike, sample_spacing: float = 0.005
     ) -> RobotPose:
         """Build from a recording's ``meta.robot`` ({"urdf", "T_base2world", "joint_names"})."""
         if not robot_meta or "urdf" not in robot_meta:

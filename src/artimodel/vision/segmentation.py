@@ -7,24 +7,38 @@ Background planes (floor, wall, table) are found by RANSAC one after the other; 
 *background* when its largest connected patch is wider than ``background_extent_m`` (the object is
 smaller than that) or when it is a horizontal supporting plane under the rest of the cloud. A large
 plane that is neither (the car door itself) is kept and excluded from the next RANSAC rounds.
+
+The robot self-filter (:mod:`artimodel.vision.robot_filter`) decides point by point (not voxel by
+voxel: a 1 cm voxel at the grasp holds arm and object points); a voxel counts as the robot's for
+planes and clustering when most of its points are, and the object keeps its own points of any
+voxel of its cluster. Pass ``view_point`` (the camera position) so that the robot is padded by the
+sensor's noise (tight across the ray) rather than by ``margin_m`` all round.
+
+Speed (one core, a 300k-point Kinect frame; ``benchmarks/bench_skeleton.py --frames-only``): the
+voxel grid sorts int32 keys once (:func:`voxel_grid`); the live voxels are compacted as background
+planes go, so later RANSAC rounds see a fraction of the cloud; RANSAC refits on an even spread of
+at most 10k inliers from the 3 x 3 scatter matrix (numpy's ``mean(axis=0)`` over (n, 3) alone cost
+more than the old SVD) and counts all inliers once; a plane's patch width is measured on a 2-D
+grid in the plane (``scipy.ndimage.label``) instead of a KD-tree over coarse voxels.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.sparse import coo_matrix
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import InputError, VisionError
-from ..geometry import fit_plane, points_from_depth, voxel_downsample
+from ..geometry import points_from_depth
 from ..types import Intrinsics
-from ..validation import check_points
+from ..validation import check_points, check_transform
 from ._threads import single_blas_thread
-from .robot_filter import SelfFilterParams, robot_point_mask
+from .robot_filter import SelfFilterParams, _check_view_point, _mask
 from .robot_model import RobotPose
 
 __all__ = [
@@ -35,6 +49,7 @@ __all__ = [
     "object_cloud_from_depth",
     "ransac_plane",
     "euclidean_clusters",
+    "voxel_grid",
 ]
 
 
@@ -152,9 +167,11 @@ class ObjectCloud:
     n_input : int
     n_voxels : int
     n_robot_removed : int
-        Voxels removed by the self-filter.
+        Voxels the self-filter gave to the robot (most of their points are robot).
     base_normal : ndarray, shape (3,) or None
         Normal of the supporting plane (pointing up), for the vector field's sign convention.
+    timings : dict of str to float
+        Seconds of each stage (voxels, robot_filter, planes, clusters, total).
     """
 
     points: NDArray[np.float64]
@@ -166,6 +183,7 @@ class ObjectCloud:
     n_voxels: int
     n_robot_removed: int
     base_normal: NDArray[np.float64] | None = None
+    timings: dict[str, float] = field(default_factory=dict)
 
     def summary(self) -> dict:
         return {
@@ -188,16 +206,74 @@ class ObjectCloud:
         }
 
 
+def voxel_grid(
+    points: NDArray[np.float64], voxel_m: float
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
+    """Voxel-grid filter (as :func:`artimodel.geometry.voxel_downsample`, same voxels and order),
+    about twice as fast on a frame: int32 keys, one sort, centroids by ``np.bincount``.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n_points, 3)
+    voxel_m : float
+
+    Returns
+    -------
+    centroids : ndarray, shape (n_voxels, 3)
+        Sorted by voxel index (x, then y, then z).
+    inverse : ndarray, shape (n_points,), int
+    counts : ndarray, shape (n_voxels,), int
+    """
+    n = len(points)
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    cols = [np.ascontiguousarray(points[:, k]) for k in range(3)]
+    inv_v = 1.0 / voxel_m
+    lo = [float(c.min()) for c in cols]
+    dims = [int((float(c.max()) - m) * inv_v) + 1 for c, m in zip(cols, lo, strict=True)]
+    small = dims[0] * dims[1] * dims[2] < 2**31
+    # non-negative values: truncation is the floor; int32 keys sort faster
+    it = np.int32 if small else np.int64
+    ks = [((c - m) * inv_v).astype(it) for c, m in zip(cols, lo, strict=True)]
+    key = (ks[0] * it(dims[1]) + ks[1]) * it(dims[2]) + ks[2]
+    order = np.argsort(key)
+    kso = key[order]
+    flag = np.empty(n, dtype=bool)
+    flag[0] = True
+    np.not_equal(kso[1:], kso[:-1], out=flag[1:])
+    inverse = np.empty(n, dtype=np.int64)
+    inverse[order] = np.cumsum(flag) - 1
+    starts = np.flatnonzero(flag)
+    counts = np.diff(np.append(starts, n))
+    nv = len(starts)
+    cent = np.column_stack([np.bincount(inverse, weights=c, minlength=nv) for c in cols])
+    return cent / counts[:, None], inverse, counts
+
+
+def _fit_plane_fast(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Total-least-squares plane (as :func:`artimodel.geometry.fit_plane`) from the 3 x 3
+    scatter matrix: two matrix products instead of an SVD of all the points (numpy's
+    ``mean(axis=0)`` of an (n, 3) array is itself slower than both)."""
+    n = len(points)
+    c = (np.ones(n) @ points) / n
+    S = points.T @ points - n * np.outer(c, c)
+    _, v = np.linalg.eigh(S)
+    return v[:, 0], c
+
+
 def ransac_plane(
     points: NDArray[np.float64],
     distance_m: float,
     n_iterations: int,
     rng: np.random.Generator,
     max_score_points: int = 2000,
+    max_fit_points: int = 10000,
 ) -> tuple[NDArray[np.float64], float, NDArray[np.bool_]]:
     """RANSAC plane with least-squares refinement.
 
-    Hypotheses are scored in one batch on a random subset of at most ``max_score_points``.
+    Hypotheses are scored in one batch on a random subset of at most ``max_score_points``; the
+    best one is refitted twice on its inliers among all the points (on an even spread of at most
+    ``max_fit_points`` of them).
 
     Parameters
     ----------
@@ -222,16 +298,25 @@ def ransac_plane(
     if len(nrm) == 0:
         return np.array([0.0, 0.0, 1.0]), 0.0, np.zeros(n, dtype=bool)
     d = -np.einsum("ij,ij->i", nrm, tri[:, 0])
-    score = (np.abs(sub @ nrm.T + d) <= distance_m).sum(axis=0)
+    res = sub @ nrm.T  # (n_score, n_hyp) point-to-plane offsets, in place
+    res += d
+    np.abs(res, out=res)
+    score = np.count_nonzero(res <= distance_m, axis=0)  # (bool .sum(axis=0) is 3x slower)
     best = int(np.argmax(score))
     normal, off = nrm[best], d[best]
-    inl = np.abs(points @ normal + off) <= distance_m
+    # refine on an even spread of the points (at most max_fit_points inliers are fitted anyway);
+    # the inliers among all the points are counted once, with the final plane
+    step = max(1, n // (4 * max_fit_points))
+    spread = points[::step] if step > 1 else points
     for _ in range(2):  # least-squares refinement on the inliers
-        if inl.sum() < 3:
+        sel = np.flatnonzero(np.abs(spread @ normal + off) <= distance_m)
+        if len(sel) < 3:
             break
-        normal, c = fit_plane(points[inl])
+        if len(sel) > max_fit_points:  # the fit's noise is ~1/sqrt(n)
+            sel = sel[:: -(-len(sel) // max_fit_points)]
+        normal, c = _fit_plane_fast(spread[sel])
         off = -float(normal @ c)
-        inl = np.abs(points @ normal + off) <= distance_m
+    inl = np.abs(points @ normal + off) <= distance_m
     return normal, float(off), inl
 
 
@@ -251,8 +336,9 @@ def euclidean_clusters(points: NDArray[np.float64], tolerance_m: float) -> NDArr
     n = len(points)
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    pairs = cKDTree(points).query_pairs(tolerance_m, output_type="ndarray")
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)  # 2x faster to build
+    pairs = tree.query_pairs(tolerance_m, output_type="ndarray")
+    g = csr_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, lab = connected_components(g, directed=False)
     sizes = np.bincount(lab)
     rank = np.empty_like(sizes)
@@ -260,18 +346,53 @@ def euclidean_clusters(points: NDArray[np.float64], tolerance_m: float) -> NDArr
     return rank[lab].astype(np.int64)
 
 
-def _patch_extent(points: NDArray[np.float64], cell: float) -> float:
-    """Width (largest principal extent) of the largest connected patch, on a coarse grid."""
+def _patch_extent(
+    points: NDArray[np.float64], cell: float, normal: NDArray[np.float64] | None = None
+) -> float:
+    """Width (largest principal extent) of the largest connected patch of a plane's points.
+
+    The points are projected into the plane (``normal``; fitted when omitted) and put on a 2-D
+    grid of ``cell``; the patches are the 8-connected components of the occupied cells (cells
+    whose centres are within sqrt(2) cells, the 2-D form of linking coarse voxels closer than
+    1.75 cells), the width is measured on the cells' centroids of the largest one.
+    """
     if len(points) < 3:
         return 0.0
-    coarse, _ = voxel_downsample(points, cell)
-    lab = euclidean_clusters(coarse, cell * 1.75)
-    patch = coarse[lab == 0]
-    if len(patch) < 3:
+    from scipy.ndimage import label
+
+    c0 = (np.ones(len(points)) @ points) / len(points)
+    if normal is None:
+        normal, _ = _fit_plane_fast(points)
+    n = normal / np.linalg.norm(normal)
+    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    d = points - c0
+    uv = np.column_stack([d @ u, d @ v])
+    ij = np.floor((uv - uv.min(axis=0)) / cell).astype(np.int64)
+    dims = ij.max(axis=0) + 1
+    flat = ij[:, 0] * dims[1] + ij[:, 1]
+    occ = np.zeros(int(dims[0] * dims[1]), dtype=bool)
+    occ[flat] = True
+    lab, n_lab = label(occ.reshape(dims), structure=np.ones((3, 3), dtype=bool))
+    if n_lab == 0:
         return 0.0
-    c = patch - patch.mean(axis=0)
-    _, _, vt = np.linalg.svd(c, full_matrices=False)
-    proj = c @ vt[0]
+    lab = lab.reshape(-1)
+    cnt = np.bincount(flat, minlength=len(occ))
+    cells = np.flatnonzero(occ)
+    sizes = np.bincount(lab[cells], minlength=n_lab + 1)
+    sizes[0] = 0
+    big = cells[lab[cells] == int(np.argmax(sizes))]
+    if len(big) < 3:
+        return 0.0
+    # centroids of the patch's cells
+    w = cnt[big]
+    cu = np.bincount(flat, weights=uv[:, 0], minlength=len(occ))[big] / w
+    cv = np.bincount(flat, weights=uv[:, 1], minlength=len(occ))[big] / w
+    q = np.column_stack([cu, cv])
+    q -= q.mean(axis=0)
+    _, vec = np.linalg.eigh(q.T @ q)
+    proj = q @ vec[:, 1]
     return float(proj.max() - proj.min() + cell)
 
 
@@ -280,6 +401,7 @@ def object_cloud_from_points(
     points_world: ArrayLike,
     params: SegmentationParams | None = None,
     robot: RobotPose | None = None,
+    view_point: ArrayLike | None = None,
 ) -> ObjectCloud:
     """Extract the object's points from a scene cloud.
 
@@ -290,10 +412,15 @@ def object_cloud_from_points(
     params : SegmentationParams, optional
     robot : RobotPose, optional
         The arm at this frame's joint positions; its points are removed first.
+    view_point : array-like, shape (3,), optional
+        Camera position in the world (``T_cam2world[:3, 3]``): the self-filter then pads the
+        robot by the depth noise along each ray and the pixel size across it (much tighter at
+        the grasp) instead of ``params.robot.margin_m`` all round.
 
     Returns
     -------
     ObjectCloud
+        ``timings`` holds the seconds of each stage.
 
     Raises
     ------
@@ -301,17 +428,30 @@ def object_cloud_from_points(
         Empty input, nothing left after the robot / plane removal, or no cluster large enough.
     """
     params = params or SegmentationParams()
+    t0 = time.process_time()
+    timings: dict[str, float] = {}
     pts = check_points(points_world, "scene points")
     if len(pts) == 0:
         raise VisionError("Expected a scene cloud with points, got none (the depth frame is empty)")
+    vp = _check_view_point(view_point) if view_point is not None else None
     rng = np.random.default_rng(params.random_state)
-    vox, inverse = voxel_downsample(pts, params.voxel_m)
+    vox, inverse, counts = voxel_grid(pts, params.voxel_m)
     n_vox = len(vox)
+    t1 = time.process_time()
+    timings["voxels"] = t1 - t0
     alive = np.ones(n_vox, dtype=bool)
     robot_vox = np.zeros(n_vox, dtype=bool)
+    robot_pt = np.zeros(len(pts), dtype=bool)
     if robot is not None:
-        robot_vox = robot_point_mask(vox, robot, params.robot)
+        if not isinstance(robot, RobotPose):
+            raise InputError(f"Expected robot as a RobotPose, got {type(robot).__name__}")
+        robot_pt = _mask(pts, robot, params.robot, vp)
+        # a voxel is the robot's when most of its points are (the others stay object points)
+        frac = np.bincount(inverse[robot_pt], minlength=n_vox) / counts
+        robot_vox = frac > 0.5
         alive &= ~robot_vox
+    t2 = time.process_time()
+    timings["robot_filter"] = t2 - t1
     if alive.sum() == 0:
         raise VisionError(
             f"No points left after the robot self-filter ({n_vox} voxels, all within "
@@ -320,63 +460,77 @@ def object_cloud_from_points(
     up = np.asarray(params.up, dtype=float)
     up = up / np.linalg.norm(up)
     cos_up = np.cos(np.radians(params.up_angle_deg))
-    searchable = alive.copy()
     planes: list[PlaneInfo] = []
     base_normal = None
+    # the live voxels, compacted as background planes go (later rounds see fewer voxels)
+    cur = np.flatnonzero(alive)
+    V = vox[cur]
+    searchable = np.ones(len(cur), dtype=bool)
+    robot_idx = np.flatnonzero(robot_vox)
+    RV = vox[robot_idx]
+    bridge_ok = np.ones(len(robot_idx), dtype=bool)  # robot voxels not on a background plane
     for _ in range(params.max_planes):
         idx = np.flatnonzero(searchable)
-        need = max(params.min_plane_points, int(params.min_plane_fraction * alive.sum()))
+        need = max(params.min_plane_points, int(params.min_plane_fraction * len(cur)))
         if len(idx) < need:
             break
         normal, off, inl = ransac_plane(
-            vox[idx], params.plane_distance_m, params.ransac_iterations, rng
+            V if len(idx) == len(V) else V[idx],
+            params.plane_distance_m,
+            params.ransac_iterations,
+            rng,
         )
         n_in = int(inl.sum())
         if n_in < need:
             break
         # every live voxel on the plane (also ones hidden from the search), for the patch extent
-        on_plane = alive & (np.abs(vox @ normal + off) <= params.plane_distance_m)
-        plane_pts = vox[on_plane]
-        if len(plane_pts) > 15000:  # the width of a patch needs coverage, not every voxel
-            plane_pts = plane_pts[rng.choice(len(plane_pts), 15000, replace=False)]
-        extent = _patch_extent(plane_pts, max(0.05, 2 * params.cluster_tolerance_m))
-        rest = alive & ~on_plane
+        signed = V @ normal + off
+        on_plane = np.abs(signed) <= params.plane_distance_m
+        on_idx = np.flatnonzero(on_plane)
+        if len(on_idx) > 15000:  # the width of a patch needs coverage, not every voxel
+            on_idx = on_idx[rng.choice(len(on_idx), 15000, replace=False)]
+        extent = _patch_extent(V[on_idx], max(0.05, 2 * params.cluster_tolerance_m), normal)
         horizontal = abs(float(normal @ up)) >= cos_up
         reason = ""
         if extent > params.background_extent_m:
             reason = f"patch {extent:.2f} m wide > background_extent_m"
-        elif horizontal and rest.any():
-            n_up = normal if normal @ up > 0 else -normal
-            above = (vox[rest] @ n_up + (off if normal @ up > 0 else -off)) > 0
+        elif horizontal and not on_plane.all():
+            above = (signed[~on_plane] if normal @ up > 0 else -signed[~on_plane]) > 0
             if above.mean() > 0.9:
                 reason = "horizontal supporting plane"
         removed = bool(reason)
         if removed:
-            alive &= ~on_plane
-            searchable &= ~on_plane
+            keep_c = ~on_plane
+            cur, V, searchable = cur[keep_c], V[keep_c], searchable[keep_c]
+            if len(RV):
+                bridge_ok &= np.abs(RV @ normal + off) > params.plane_distance_m
             if horizontal and base_normal is None:
                 base_normal = normal if normal @ up > 0 else -normal
         else:
             searchable[idx[inl]] = False
             reason = f"kept: patch {extent:.2f} m wide, not supporting"
         planes.append(PlaneInfo(normal, off, n_in, extent, removed, reason))
-    idx = np.flatnonzero(alive)
-    if len(idx) == 0:
+    alive = np.zeros(n_vox, dtype=bool)
+    alive[cur] = True
+    t3 = time.process_time()
+    timings["planes"] = t3 - t2
+    if not alive.any():
         raise VisionError(
             f"No points left after removing {sum(p.removed for p in planes)} background plane(s); "
             "the object may lie in a background plane: raise background_extent_m or lower "
             "plane_distance_m"
         )
-    # Euclidean clustering on a grid of cluster_tolerance_m / 2. The robot's voxels take part as
-    # bridges (the arm in front of the object cuts it into pieces) and are dropped afterwards.
-    on_background = np.zeros(n_vox, dtype=bool)
-    for p in planes:
-        if p.removed:
-            on_background |= np.abs(vox @ p.normal + p.offset) <= params.plane_distance_m
-    bridge = robot_vox & ~on_background
+    # Euclidean clustering of the voxels (on a grid of cluster_tolerance_m / 2). The robot's
+    # voxels take part as bridges (the arm in front of the object cuts it into pieces) and are
+    # dropped afterwards.
+    bridge = np.zeros(n_vox, dtype=bool)
+    bridge[robot_idx[bridge_ok]] = True
     members = np.flatnonzero(alive | bridge)
     cell = params.cluster_tolerance_m / 2.0
-    coarse, cinv = voxel_downsample(vox[members], cell)
+    if abs(cell - params.voxel_m) <= 1e-9:  # the scene grid is the clustering grid
+        coarse, cinv = vox[members], np.arange(len(members))
+    else:
+        coarse, cinv, _ = voxel_grid(vox[members], cell)
     clab = euclidean_clusters(coarse, params.cluster_tolerance_m)
     lab = clab[cinv]
     is_obj = alive[members]
@@ -392,7 +546,6 @@ def object_cloud_from_points(
     # pieces cut off by the arm's occlusion: merge clusters near the object (within
     # occlusion_gap_m) that are large enough, until none is added
     chosen = {best}
-    coarse_obj = np.zeros(len(coarse), dtype=bool)
     cobj = np.bincount(cinv[is_obj], minlength=len(coarse)) > 0
     min_piece = max(params.min_cluster_points, int(params.min_piece_fraction * sizes[best]))
     candidates = [int(k) for k in np.flatnonzero(sizes >= min_piece) if k != best]
@@ -403,26 +556,36 @@ def object_cloud_from_points(
             for k in candidates:
                 if k in chosen:
                     continue
-                d, _ = tree.query(coarse[(clab == k) & cobj], k=1, workers=1)
+                d, _ = tree.query(
+                    coarse[(clab == k) & cobj],
+                    k=1,
+                    distance_upper_bound=params.occlusion_gap_m * 1.0001,
+                    workers=1,
+                )
                 if d.size and d.min() <= params.occlusion_gap_m:
                     chosen.add(k)
                     added = True
             if not added:
                 break
-    del coarse_obj
+    # the object: the non-robot points of the chosen clusters' voxels (a voxel the robot holds
+    # for the most part still gives its object points)
     keep = np.zeros(n_vox, dtype=bool)
-    keep[members[np.isin(lab, list(chosen)) & is_obj]] = True
-    input_mask = keep[inverse]
+    keep[members[np.isin(lab, list(chosen))]] = True
+    input_mask = keep[inverse] & ~robot_pt
+    timings["clusters"] = time.process_time() - t3
+    obj_points = pts[input_mask] if params.full_resolution else vox[keep & alive]
+    timings["total"] = time.process_time() - t0
     return ObjectCloud(
-        points=pts[input_mask] if params.full_resolution else vox[keep],
+        points=obj_points,
         input_mask=input_mask,
-        robot_mask=robot_vox[inverse],
+        robot_mask=robot_pt,
         planes=planes,
         cluster_sizes=[int(v) for v in order],
         n_input=len(pts),
         n_voxels=n_vox,
         n_robot_removed=int(robot_vox.sum()),
         base_normal=base_normal,
+        timings=timings,
     )
 
 
@@ -461,5 +624,26 @@ def object_cloud_from_depth(
             f"The depth image holds no valid depth ({depth.size} pixels, all 0 or NaN); "
             "check the depth_scale and that the camera sees the scene"
         )
-    pts, _ = points_from_depth(depth, intrinsics, T_cam2world)
-    return object_cloud_from_points(pts, params=params, robot=robot)
+    pts = _back_project(depth, intrinsics, T_cam2world)
+    T = np.asarray(T_cam2world, dtype=np.float64)
+    return object_cloud_from_points(pts, params=params, robot=robot, view_point=T[:3, 3])
+
+
+def _back_project(
+    depth: NDArray[np.float64], intrinsics: Intrinsics, T_cam2world: ArrayLike
+) -> NDArray[np.float64]:
+    """World points of the valid pixels, row-major (as :func:`artimodel.geometry.points_from_depth`
+    to 1e-15 m), about 3x faster: per-column / per-row ray factors and the rigid transform
+    written out per coordinate, shape (n_points, 3)."""
+    if depth.shape != (intrinsics.height, intrinsics.width):
+        return points_from_depth(depth, intrinsics, T_cam2world)[0]  # raises the shape error
+    T = check_transform(T_cam2world, "T_cam2world")
+    valid = (depth > 0) & np.isfinite(depth)
+    rows, cols = np.nonzero(valid)
+    z = depth[valid]
+    x = ((np.arange(intrinsics.width) - intrinsics.cx) / intrinsics.fx)[cols] * z
+    y = ((np.arange(intrinsics.height) - intrinsics.cy) / intrinsics.fy)[rows] * z
+    out = np.empty((len(z), 3))
+    for k in range(3):
+        out[:, k] = T[k, 0] * x + T[k, 1] * y + T[k, 2] * z + T[k, 3]
+    return out

@@ -1,0 +1,779 @@
+"""Refine a joint from the per-frame object clouds (vision only, no demonstrations).
+
+Skeleton nodes slide along their link by several centimetres from frame to frame, so a node trace
+is a poor sample of a rigid point's motion and the joint fitted to it can be tens of degrees off.
+The moving link itself is rigid: frame k's moving points are the reference frame's moving points
+rotated about (or slid along) the joint by ``s_k - s_ref``. :func:`refine_joints_from_clouds`
+uses that in three stages:
+
+1. **Moving points of the reference frame** (the frame with the most points): a reference point
+   is *moving* when it lies farther than ``3 voxels`` from the clouds of the frames that differ most
+   from the reference (median over three of them, so one frame's occlusion by the arm does not
+   decide). Points that no motion moves (on a revolute axis, on a drawer's side walls that slide
+   within themselves) stay static; they carry no information on the joint.
+2. **Tracking** (joint-free): the moving points are registered to every frame by rigid
+   point-to-plane ICP (Huber weights, trimmed correspondences), frame after frame in time order
+   from the reference with a constant-velocity prediction, against the frame's points that the
+   static part does not explain; frames whose moving part has less than a quarter of the
+   reference's points (a door seen edge-on) are left to stage 3. The screw axis of these poses
+   gives the initial joint: the principal direction of the rotation vectors and the
+   least-squares rotation centre (revolute, when the rotations reach ``min_sweep_deg``), or the
+   principal direction of the translations (prismatic). This stage does not use the coarse
+   joint, so it recovers from a coarse axis that is far off, or of the wrong type.
+3. **Joint optimisation**: axis direction, axis point (revolute) and every frame's state are
+   optimised together (Levenberg-Marquardt on Huber-weighted least squares, scale one voxel;
+   ``scipy.optimize.least_squares`` gave the same optimum but spent 90 % of its time in an SVD
+   of the tall Jacobian) on the point-to-plane distances of the moved reference points to each
+   frame's cloud, along the reference points' normals (PCA of ``SRC_NORMAL_K`` raw points)
+   moved with them; correspondences are re-found (``scipy.spatial.cKDTree``) and trimmed at a
+   shrinking radius in an ICP loop. Between rounds every frame's state is searched again on a
+   1-D grid within a window of its current value, frame after frame in time order (a frame that
+   shows little of the link, a door seen edge-on, is followed from its neighbours and does not
+   fall into an alias). The moving points are then re-chosen with the refined motion (a point
+   is moving when the motion explains the other frames better than staying put, by half a
+   voxel) and the optimisation is run once more.
+
+Measured (``benchmarks/eval_vision_sim.py``, Kinect noise): on noise-free frames with perfect
+segmentation the car door comes out within 0.02 degrees / 0.1 mm, so what remains with noise
+is the sensor's (depth terraces, edge blur).
+
+Multi-joint chains (``len(joints) > 1``) are returned unchanged unless ``single_joint=True``: a
+second link moves relative to the first, so one rigid moving segment does not describe them. (The
+share of moving points that one refined joint explains does not tell a chain from one link: 0.81
+to 0.86 on the simulated car door, 0.81 to 0.98 on the phone arm.)
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from ..errors import ConvergenceWarning, KinematicsError
+from ..geometry import rotation_about_axis, voxel_downsample
+from ..types import Joint, JointType
+from ..validation import check_points
+
+__all__ = ["RefineInfo", "refine_joints_from_clouds"]
+
+#: Raw reference-cloud neighbours of each moving reference point whose PCA gives its normal. The
+#: residuals are point-to-plane along the moved reference normals: normals of the downsampled
+#: frames (10 neighbours) carry the Kinect depth terraces (disparity steps of 15 mm at 2.3 m) and
+#: biased the axis by 0.5 to 0.9 degrees on the simulated doors (0.2 to 0.5 with these).
+SRC_NORMAL_K = 30
+
+
+@dataclass
+class RefineInfo:
+    """What :func:`refine_joints_from_clouds` did (for reports and debugging).
+
+    Attributes
+    ----------
+    refined : bool
+        False when the input was returned unchanged (``reason`` says why).
+    reason : str
+    reference_frame : int
+        Index (into ``clouds``) of the frame whose moving points were registered to the others.
+    n_moving : int
+        Moving reference points used in the last optimisation.
+    voxel_m : float
+    rms_m : float
+        RMS of the trimmed point-to-plane residuals at the end.
+    inlier_fraction : float
+        Fraction of (moved reference point, frame) pairs within the final trimming radius.
+    explained_fraction : float
+        Share of the moving reference points (stage 1) that the refined joint's motion explains.
+    type_changed : bool
+        True when the tracked motion gave another joint type than the coarse joint's.
+    poses : ndarray, shape (n_frames, 4, 4)
+        Tracked rigid poses of the moving link (reference frame to each frame); NaN where a frame
+        was unusable.
+    """
+
+    refined: bool = False
+    reason: str = ""
+    reference_frame: int = -1
+    n_moving: int = 0
+    voxel_m: float = math.nan
+    rms_m: float = math.nan
+    inlier_fraction: float = math.nan
+    explained_fraction: float = math.nan
+    type_changed: bool = False
+    poses: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4, 4)))
+
+
+# ----------------------------------------------------------------------------------------------
+# small helpers
+
+
+def _normals(pts: NDArray, k: int = 10) -> NDArray:
+    """Unit normals by PCA of the k nearest neighbours, shape (n_points, 3)."""
+    k = min(k, len(pts))
+    if k < 3:
+        return np.tile([0.0, 0.0, 1.0], (len(pts), 1))
+    _, idx = cKDTree(pts).query(pts, k=k)
+    nb = pts[idx] - pts[idx].mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", nb, nb)
+    _, vec = np.linalg.eigh(cov)
+    return vec[:, :, 0]
+
+
+def _skew(v: NDArray) -> NDArray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _perp_basis(a: NDArray) -> tuple[NDArray, NDArray]:
+    t = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(a, t)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(a, e1)
+
+
+def _apply(T: NDArray, pts: NDArray) -> NDArray:
+    return pts @ T[:3, :3].T + T[:3, 3]
+
+
+@dataclass
+class _Frame:
+    pts: NDArray  # downsampled cloud, (n, 3)
+    nrm: NDArray  # its normals, (n, 3)
+    tree: cKDTree
+
+
+def _icp(
+    src: NDArray,
+    frame_pts: NDArray,
+    frame_nrm: NDArray,
+    tree: cKDTree,
+    T0: NDArray,
+    radii: list[float],
+    huber: float,
+    w_point: float = 0.1,
+) -> tuple[NDArray, float]:
+    """Rigid point-to-plane ICP (with a small point-to-point term so that a plate does not slide
+    within its plane). Returns the pose and the inlier fraction at the last radius."""
+    T = T0.copy()
+    frac = 0.0
+    for rad in radii:
+        for _ in range(3):
+            p = _apply(T, src)
+            d, j = tree.query(p, k=1, distance_upper_bound=rad)
+            ok = np.isfinite(d)
+            frac = float(ok.mean())
+            if ok.sum() < 6:
+                return T, frac
+            p, q, n = p[ok], frame_pts[j[ok]], frame_nrm[j[ok]]
+            r_pl = np.einsum("ij,ij->i", n, p - q)
+            w = np.minimum(1.0, huber / np.maximum(np.abs(r_pl), 1e-12))
+            A = np.hstack([np.cross(p, n), n])  # d r / d (omega, t)
+            H = (A * w[:, None]).T @ A
+            g = (A * w[:, None]).T @ r_pl
+            # point-to-point term (weight w_point): r = p - q, J = [-[p]x, I]
+            dq = p - q
+            Hp = np.zeros((6, 6))
+            gp = np.zeros(6)
+            S = np.einsum("ni,nj->ij", p, p)
+            sp = p.sum(axis=0)
+            m = len(p)
+            # sum over points of J^T J and J^T r with J = [-[p]x, I]
+            Hp[:3, :3] = np.trace(S) * np.eye(3) - S
+            Hp[:3, 3:] = _skew(sp)
+            Hp[3:, :3] = -_skew(sp)
+            Hp[3:, 3:] = m * np.eye(3)
+            gp[:3] = np.cross(p, dq).sum(axis=0)
+            gp[3:] = dq.sum(axis=0)
+            H = H + w_point * Hp + 1e-9 * np.eye(6)
+            g = g + w_point * gp
+            x = -np.linalg.solve(H, g)
+            dT = np.eye(4)
+            dT[:3, :3] = Rotation.from_rotvec(x[:3]).as_matrix()
+            dT[:3, 3] = x[3:]
+            T = dT @ T
+            if np.linalg.norm(x[:3]) < 1e-5 and np.linalg.norm(x[3:]) < 1e-5:
+                break
+    return T, frac
+
+
+def _wrap(jtype: JointType, s: NDArray, ref: int) -> NDArray:
+    """Revolute states relative to the reference frame's, wrapped to (-pi, pi]."""
+    if jtype is not JointType.REVOLUTE:
+        return s
+    rel = s - s[ref]
+    return s[ref] + (rel + math.pi) % (2 * math.pi) - math.pi
+
+
+def _irls(resid, jac, x0: NDArray, scale: float, n_iter: int = 12) -> tuple[NDArray, NDArray]:
+    """Levenberg-Marquardt on Huber-weighted (iteratively reweighted) least squares.
+
+    Returns the parameters and the residuals there. The normal equations are tiny (a few axis
+    parameters plus one state per frame), so this costs about one residual evaluation per step
+    (``scipy.optimize.least_squares`` spends most of its time in an SVD of the tall Jacobian).
+    """
+
+    def huber_cost(r: NDArray) -> float:
+        a = np.abs(r)
+        return float(np.sum(np.where(a <= scale, 0.5 * r**2, scale * (a - 0.5 * scale))))
+
+    x = x0.copy()
+    r = resid(x)
+    cost = huber_cost(r)
+    lam = 1e-3
+    for _ in range(n_iter):
+        J = jac(x)
+        w = np.minimum(1.0, scale / np.maximum(np.abs(r), 1e-12))
+        H = (J * w[:, None]).T @ J
+        g = (J * w[:, None]).T @ r
+        improved = False
+        for _try in range(6):
+            dx = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), g)
+            xn = x + dx
+            rn = resid(xn)
+            cn = huber_cost(rn)
+            if cn < cost:
+                x, r, cost = xn, rn, cn
+                lam = max(lam / 3.0, 1e-7)
+                improved = True
+                break
+            lam *= 10.0
+        if not improved or np.max(np.abs(dx)) < 1e-7:
+            break
+    return x, r
+
+
+def _rodrigues(a: NDArray, angle: float) -> NDArray:
+    """Rotation matrix about unit ``a`` (no input checks: the inner loop)."""
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+
+
+def _move(jtype: JointType, a: NDArray, o: NDArray, s: float, pts: NDArray) -> NDArray:
+    if jtype is JointType.REVOLUTE:
+        return (pts - o) @ _rodrigues(a, s).T + o
+    return pts + s * a
+
+
+def _trim_cost(p: NDArray, tree: cKDTree, tau: float, keep: float = 0.7) -> float:
+    """Symmetric trimmed distance between moved points ``p`` and a target (its tree): the mean of
+    the smallest ``keep`` share of the nearest-neighbour distances (capped at tau) both ways, so
+    that a state which leaves much of the target unexplained costs as much as one that leaves
+    the moved points unmatched."""
+
+    def trim(d: NDArray) -> float:
+        d = np.minimum(d, tau)
+        m = max(1, int(keep * len(d)))
+        return float(np.mean(np.partition(d, m - 1)[:m]))
+
+    d1 = tree.query(p, k=1, distance_upper_bound=tau)[0]
+    tgt = tree.data
+    if len(tgt) > 2 * len(p):
+        tgt = tgt[:: len(tgt) // len(p)]
+    d2 = cKDTree(p).query(tgt, k=1, distance_upper_bound=tau)[0]
+    return 0.5 * (trim(d1) + trim(d2))
+
+
+def _screw(
+    poses: NDArray, ks: list[int], ref: int, src: NDArray, min_sweep_deg: float, force: bool = False
+):
+    """Joint (type, axis, point, states of ``ks``) from tracked poses; None when the motion is
+    still too small to tell (unless ``force``)."""
+    ks = [k for k in ks if np.all(np.isfinite(poses[k]))]
+    rotvecs = np.array([Rotation.from_matrix(poses[k][:3, :3]).as_rotvec() for k in ks])
+    trans = np.array([poses[k][:3, 3] for k in ks])
+    angles = np.linalg.norm(rotvecs, axis=1)
+    c = src.mean(axis=0)
+    if np.degrees(angles.max()) >= min_sweep_deg:
+        a = np.linalg.svd(rotvecs, full_matrices=False)[2][0]
+        if rotvecs[np.argmax(angles)] @ a < 0:
+            a = -a
+        big = [i for i in range(len(ks)) if angles[i] > math.radians(0.5 * min_sweep_deg)]
+        A = [np.eye(3) - poses[ks[i]][:3, :3] for i in big] + [a[None, :]]
+        b = [trans[i] for i in big] + [np.array([a @ c])]
+        o = np.linalg.lstsq(np.vstack(A), np.concatenate(b), rcond=None)[0]
+        return JointType.REVOLUTE, a, o, rotvecs @ a
+    # displacement of the moving points' centroid (a small rotation adds to it)
+    disp = np.array([poses[k][:3, :3] @ c + poses[k][:3, 3] - c for k in ks])
+    if not force and np.linalg.norm(disp, axis=1).max() < 1e-3:
+        return None
+    a = np.linalg.svd(disp, full_matrices=False)[2][0]
+    if disp[np.argmax(np.abs(disp @ a))] @ a < 0:
+        a = -a
+    return JointType.PRISMATIC, a, c, disp @ a
+
+
+def _best_along_screw(
+    screw, src: NDArray, tree: cKDTree, T0: NDArray, voxel: float, tau: float
+) -> NDArray:
+    """The pose on the provisional joint (grid of states around the prediction ``T0``) whose
+    moved points lie nearest the target: a 1-D search that survives frames where tracking lost
+    the link."""
+    jtype, a, o, st = screw
+    c = src.mean(axis=0)
+    if jtype is JointType.REVOLUTE:
+        s_pred = Rotation.from_matrix(T0[:3, :3]).as_rotvec() @ a
+        grid = s_pred + np.radians(np.arange(-40.0, 40.1, 2.0))
+    else:
+        s_pred = (T0[:3, :3] @ c + T0[:3, 3] - c) @ a
+        span = max(np.ptp(st), 10 * voxel)
+        grid = s_pred + np.linspace(-0.5 * span, 0.5 * span, 41)
+    sub = src[:: max(1, len(src) // 200)]
+    costs = [_trim_cost(_move(jtype, a, o, g, sub), tree, tau) for g in grid]
+    g = grid[int(np.argmin(costs))]
+    T = np.eye(4)
+    if jtype is JointType.REVOLUTE:
+        R = rotation_about_axis(a, g)
+        T[:3, :3], T[:3, 3] = R, o - R @ o
+    else:
+        T[:3, 3] = g * a
+    return T
+
+
+def _local_states(
+    jtype, a, o, s, src, frames, ref, voxel, tau, orders, window, predict: frozenset = frozenset()
+) -> NDArray:
+    """Search every frame's state on a 1-D grid within ``window`` of a centre, frame after frame
+    in time order outward from the reference: the centre is the frame's current state, or for
+    the frames in ``predict`` (and unknown ones) the previous frame's state plus its last step.
+    A local window, not a global grid: a frame that shows little of the link (a door seen edge-on)
+    matches many states, and only continuity in time tells them apart."""
+    s = s.copy()
+    step = math.radians(0.5) if jtype is JointType.REVOLUTE else voxel / 4
+    sub = src[:: max(1, len(src) // 150)]
+    for order in orders:
+        hist = [ref]
+        for k in order:
+            f = frames[k]
+            if f is None:
+                continue
+            if k in predict or not np.isfinite(s[k]):
+                vel = s[hist[-1]] - s[hist[-2]] if len(hist) >= 2 else 0.0
+                centre = s[hist[-1]] + vel
+            else:
+                centre = s[k]
+
+            def cost(g: float, f=f) -> float:
+                return _trim_cost(_move(jtype, a, o, g - s[ref], sub), f.tree, tau)
+
+            coarse = centre + np.arange(-window, window + step, 4 * step)
+            c = np.array([cost(g) for g in coarse])
+            g0 = coarse[int(np.argmin(c))]
+            fine = g0 + np.arange(-4 * step, 4.5 * step, step)
+            c = np.array([cost(g) for g in fine])
+            s[k] = fine[int(np.argmin(c))]
+            hist.append(k)
+    return s
+
+
+# ----------------------------------------------------------------------------------------------
+# stage 3: joint optimisation
+
+
+def _optimise(
+    jtype: JointType,
+    a0: NDArray,
+    o0: NDArray,
+    s0: NDArray,
+    src: NDArray,
+    frames: list[_Frame | None],
+    ref: int,
+    voxel: float,
+    radii: list[float],
+    src_nrm: NDArray | None = None,
+) -> tuple[NDArray, NDArray, NDArray, float, float]:
+    """Axis, origin and states (``s[ref]`` fixed) minimising the robust point-to-plane distance
+    of the moved reference points to every frame, along ``src_nrm`` (the reference points'
+    normals, moved with them) or else the frame's normals at the correspondences. Returns
+    (axis, origin, states, rms, inliers)."""
+    K = len(frames)
+    use = [k for k in range(K) if frames[k] is not None and k != ref and np.isfinite(s0[k])]
+    a, o, s = a0.copy(), o0.copy(), s0.copy()
+    rev = jtype is JointType.REVOLUTE
+    n_geo = 4 if rev else 2
+    rms = inl = math.nan
+    for rad in radii:
+        e1, e2 = _perp_basis(a)
+        # correspondences at the current estimate
+        pairs = []
+        n_in = n_all = 0
+        for k in use:
+            p = _move(jtype, a, o, s[k] - s[ref], src)
+            d, j = frames[k].tree.query(p, k=1, distance_upper_bound=rad)
+            ok = np.isfinite(d)
+            n_in += int(ok.sum())
+            n_all += len(p)
+            if ok.sum() >= 3:
+                if src_nrm is None:  # the frame's normals
+                    nt = frames[k].nrm[j[ok]]
+                else:  # the reference's, moved with the link (fixed during the step)
+                    nt = src_nrm[ok] @ _rodrigues(a, s[k] - s[ref]).T if rev else src_nrm[ok]
+                pairs.append((k, np.flatnonzero(ok), frames[k].pts[j[ok]], nt))
+        inl = n_in / max(n_all, 1)
+        if not pairs:
+            break
+        n_par = n_geo + len(pairs)
+        rows = np.cumsum([0] + [len(pr[1]) for pr in pairs])
+        blocks = [(src[ii], q, n) for _k, ii, q, n in pairs]
+
+        def unpack(x: NDArray, a=a, o=o, e1=e1, e2=e2) -> tuple[NDArray, NDArray]:
+            ax = a + x[0] * e1 + x[1] * e2
+            ax = ax / np.linalg.norm(ax)
+            org = o + (x[2] * e1 + x[3] * e2 if rev else 0.0)
+            return ax, org
+
+        def resid(x: NDArray, blocks=blocks, unpack=unpack) -> NDArray:
+            ax, org = unpack(x)
+            out = []
+            for i, (p, q, n) in enumerate(blocks):
+                m = _move(jtype, ax, org, x[n_geo + i], p)
+                out.append(np.einsum("ij,ij->i", n, m - q))
+            return np.concatenate(out)
+
+        def jac(
+            x: NDArray, blocks=blocks, unpack=unpack, rows=rows, e1=e1, e2=e2, n_par=n_par
+        ) -> NDArray:
+            J = np.zeros((rows[-1], n_par))
+            r0 = resid(x)
+            for c in (0, 1):  # axis direction: forward differences
+                xh = x.copy()
+                xh[c] += 1e-6
+                J[:, c] = (resid(xh) - r0) / 1e-6
+            ax, org = unpack(x)
+            for i, (p, _q, n) in enumerate(blocks):
+                sl = slice(rows[i], rows[i + 1])
+                if rev:
+                    R = _rodrigues(ax, x[n_geo + i])
+                    v = (p - org) @ R.T
+                    J[sl, n_geo + i] = np.einsum("ij,ij->i", n, np.cross(ax, v))
+                    J[sl, 2] = n @ (e1 - R @ e1)
+                    J[sl, 3] = n @ (e2 - R @ e2)
+                else:
+                    J[sl, n_geo + i] = n @ ax
+            return J
+
+        x0 = np.zeros(n_par)
+        x0[n_geo:] = [s[k] - s[ref] for k, *_r in pairs]
+        xs, r = _irls(resid, jac, x0, voxel)
+        a, o = unpack(xs)
+        for i, (k, *_r) in enumerate(pairs):
+            s[k] = s[ref] + xs[n_geo + i]
+        s = _wrap(jtype, s, ref)
+        rms = float(np.sqrt(np.mean(r**2))) if len(r) else math.nan
+    return a, o, s, rms, inl
+
+
+# ----------------------------------------------------------------------------------------------
+
+
+def _moving_targets(frames: list[_Frame | None], ref: int, static: NDArray, voxel: float):
+    """Each frame's points that the reference's static points do not explain (the moving link's
+    candidates): correspondences to the static base would pull the link towards staying put."""
+    tree = cKDTree(static) if len(static) else None
+    out: list[_Frame | None] = []
+    for f in frames:
+        if f is None:
+            out.append(None)
+            continue
+        keep = np.ones(len(f.pts), bool)
+        if tree is not None:
+            keep = tree.query(f.pts, k=1)[0] > 1.5 * voxel
+        if keep.sum() < 10:
+            keep[:] = True
+        out.append(_Frame(f.pts[keep], f.nrm[keep], cKDTree(f.pts[keep])))
+    return out
+
+
+def _moving_mask_free(
+    ref_pts: NDArray, frames: list[_Frame | None], ref: int, tau: float
+) -> NDArray:
+    """Reference points far from the clouds of the frames that differ most (median of three)."""
+    D = []
+    for k, f in enumerate(frames):
+        if f is None or k == ref:
+            continue
+        D.append(f.tree.query(ref_pts, k=1)[0])
+    if not D:
+        return np.zeros(len(ref_pts), bool)
+    D = np.asarray(D)
+    diff = (tau < D).mean(axis=1)
+    far = np.argsort(-diff)[: min(3, len(D))]
+    return np.median(D[far], axis=0) > tau
+
+
+def _moving_mask_joint(
+    jtype, a, o, s, ref_pts: NDArray, frames, ref: int, voxel: float, n_test: int = 4
+) -> NDArray:
+    """Reference points the joint's motion explains better than staying static (median over the
+    frames whose states differ most from the reference's), by half a voxel."""
+    cand = [
+        k for k in range(len(frames)) if frames[k] is not None and k != ref and np.isfinite(s[k])
+    ]
+    if not cand:
+        return np.zeros(len(ref_pts), bool)
+    cand = sorted(cand, key=lambda k: -abs(s[k] - s[ref]))[:n_test]
+    d_st, d_mv = [], []
+    for k in cand:
+        d_st.append(frames[k].tree.query(ref_pts, k=1)[0])
+        d_mv.append(frames[k].tree.query(_move(jtype, a, o, s[k] - s[ref], ref_pts), k=1)[0])
+    return np.median(d_st, axis=0) - np.median(d_mv, axis=0) > 0.5 * voxel
+
+
+def refine_joints_from_clouds(
+    joints: list[Joint],
+    clouds: list[ArrayLike],
+    frame_states: ArrayLike | None = None,
+    *,
+    voxel_m: float | None = None,
+    max_points: int = 600,
+    min_sweep_deg: float = 10.0,
+    min_frame_points: int = 30,
+    single_joint: bool = False,
+    random_state: int | None = 0,
+    return_info: bool = False,
+) -> tuple[list[Joint], NDArray[np.float64]] | tuple[list[Joint], NDArray[np.float64], RefineInfo]:
+    """Refine a coarse (node-trace) joint on the per-frame object clouds.
+
+    Parameters
+    ----------
+    joints : list of Joint, length n_joints
+        Coarse joints (``TraceAnalysis.joints``). A single non-rigid joint is refined; several
+        only with ``single_joint=True``; otherwise the input is returned unchanged.
+    clouds : list of array-like, each shape (n_points_f, 3)
+        The object's points per frame, world frame, robot filtered, in time order (frames with
+        fewer than ``min_frame_points`` points are skipped and get a NaN state).
+    frame_states : array-like, shape (n_frames, n_joints), optional
+        Coarse states of the frames (``TraceAnalysis.frame_states``); returned when nothing is
+        refined. The refined states do not start from them (the tracking gives its own).
+    voxel_m : float, optional
+        Working resolution [m]; default 1/120 of the median cloud diagonal (at least 3 mm).
+    max_points : int
+        Moving reference points used (random subsample).
+    min_sweep_deg : float
+        The tracked link is called revolute when its rotation reaches this many degrees, else
+        prismatic (a drawer's tracked rotations stay within 1 to 2 degrees).
+    min_frame_points : int
+    single_joint : bool
+        Refine the moving part as one joint even when ``joints`` holds several (node traces
+        often split one sliding link into two; the caller knows better, e.g. from the
+        demonstrations' path score or the recognised object class). The result then holds one
+        joint (the first non-rigid one's name and parent).
+    random_state : int or None
+    return_info : bool
+        Also return a :class:`RefineInfo`.
+
+    Returns
+    -------
+    joints : list of Joint
+        Refined copies (axis, origin, limits, reference_point; name and parent kept).
+    frame_states : ndarray, shape (n_frames, n_joints)
+        State of every frame, zero at the first usable frame (as for node traces); NaN for
+        unusable frames.
+    info : RefineInfo
+        Only with ``return_info=True``.
+    """
+    if not isinstance(clouds, (list, tuple)) or len(clouds) < 2:
+        raise KinematicsError(
+            f"Expected a list of at least 2 per-frame object clouds, got "
+            f"{len(clouds) if isinstance(clouds, (list, tuple)) else type(clouds).__name__}"
+        )
+    joints = list(joints)
+    K = len(clouds)
+    n_j = len(joints)
+    if frame_states is None:
+        fs_in = np.full((K, n_j), np.nan)
+    else:
+        fs_in = np.asarray(frame_states, dtype=np.float64)
+        if fs_in.ndim == 1 and n_j == 1:
+            fs_in = fs_in[:, None]
+        if fs_in.shape != (K, n_j):
+            raise KinematicsError(
+                f"Expected frame_states with shape ({K}, {n_j}), got {np.shape(frame_states)}"
+            )
+    cl = [check_points(c, f"object cloud of frame {i}") for i, c in enumerate(clouds)]
+    info = RefineInfo(poses=np.full((K, 4, 4), np.nan))
+
+    def done(js, fs):
+        return (js, fs, info) if return_info else (js, fs)
+
+    movable = [j for j in joints if j.type is not JointType.RIGID]
+    if not movable:
+        info.reason = "no non-rigid joint to refine"
+        return done(joints, fs_in)
+    if n_j > 1 and not single_joint:
+        info.reason = (
+            f"{n_j} coarse joints: chains are not refined (pass single_joint=True when the object "
+            "is known to have one joint)"
+        )
+        return done(joints, fs_in)
+    coarse = movable[0]
+    usable = [k for k in range(K) if len(cl[k]) >= min_frame_points]
+    if len(usable) < 3:
+        info.reason = f"only {len(usable)} frames with >= {min_frame_points} points (need 3)"
+        return done(joints, fs_in)
+    rng = np.random.default_rng(random_state)
+    diags = [float(np.linalg.norm(np.ptp(cl[k], axis=0))) for k in usable]
+    voxel = voxel_m if voxel_m is not None else max(float(np.median(diags)) / 120.0, 0.003)
+    info.voxel_m = voxel
+    tau = 3.0 * voxel
+
+    frames: list[_Frame | None] = [None] * K
+    for k in usable:
+        pts, _ = voxel_downsample(cl[k], voxel)
+        if len(pts) < 10:
+            continue
+        frames[k] = _Frame(pts, _normals(pts), cKDTree(pts))
+    usable = [k for k in usable if frames[k] is not None]
+    if len(usable) < 3:
+        info.reason = "fewer than 3 frames after downsampling"
+        return done(joints, fs_in)
+    ref = max(usable, key=lambda k: len(frames[k].pts))
+    info.reference_frame = ref
+    ref_pts = frames[ref].pts
+    if len(ref_pts) > 4 * max_points:
+        ref_pts = ref_pts[np.sort(rng.choice(len(ref_pts), 4 * max_points, replace=False))]
+
+    # --- stage 1: moving points without a joint -----------------------------------------------
+    mov = _moving_mask_free(ref_pts, frames, ref, tau)
+    if mov.sum() < 10:
+        info.reason = f"only {int(mov.sum())} reference points move (need 10)"
+        return done(joints, fs_in)
+
+    def pick(mask: NDArray) -> NDArray:
+        idx = np.flatnonzero(mask)
+        if len(idx) > max_points:
+            idx = rng.choice(idx, max_points, replace=False)
+        return ref_pts[idx]
+
+    src = pick(mov)
+    static = ref_pts[~mov]
+
+    # --- stage 2: track the moving points frame after frame ----------------------------------
+    poses = info.poses
+    poses[ref] = np.eye(4)
+    radii_track = [6 * voxel, 4 * voxel, 2.5 * voxel, 1.5 * voxel]
+    targets = _moving_targets(frames, ref, static, voxel)
+    pos = usable.index(ref)
+    # frames whose moving part is much smaller than the reference's (a door seen edge-on) fit
+    # many states; they are not tracked (their states come from the 1-D search of stage 3)
+    n_tgt = np.array([len(targets[k].pts) for k in usable])
+    n_ref = len(targets[ref].pts)
+    small = {k for k, n in zip(usable, n_tgt, strict=True) if n < 0.25 * n_ref and k != ref}
+    for order in (usable[pos + 1 :], usable[:pos][::-1]):
+        hist: list[int] = [ref]
+        for k in order:
+            if k in small:
+                continue
+            prev = poses[hist[-1]]
+            if len(hist) >= 2:  # constant velocity per frame index
+                prev2 = poses[hist[-2]]
+                step = prev @ np.linalg.inv(prev2)
+                n_step = abs(k - hist[-1]) / max(abs(hist[-1] - hist[-2]), 1)
+                rv = Rotation.from_matrix(step[:3, :3]).as_rotvec() * n_step
+                dT = np.eye(4)
+                dT[:3, :3] = Rotation.from_rotvec(rv).as_matrix()
+                dT[:3, 3] = step[:3, 3] * n_step
+                T0 = dT @ prev
+            else:
+                T0 = prev
+            screw = _screw(poses, hist, ref, src, min_sweep_deg) if len(hist) >= 3 else None
+            inits = [T0, prev]
+            if screw is not None:
+                inits.append(_best_along_screw(screw, src, targets[k].tree, T0, voxel, tau))
+            best = None
+            for i_init, init in enumerate(inits):
+                T, _frac = _icp(
+                    src,
+                    targets[k].pts,
+                    targets[k].nrm,
+                    targets[k].tree,
+                    init,
+                    radii_track,
+                    huber=voxel,
+                )
+                cost = _trim_cost(_apply(T, src), targets[k].tree, tau)
+                if i_init > 0:
+                    cost = cost / 0.8  # continuity: the prediction wins unless clearly worse
+                if best is None or cost < best[1]:
+                    best = (T, cost)
+            poses[k] = best[0]
+            hist.append(k)
+    # screw axis of the tracked poses
+    # screw axis of the tracked poses
+    ok = [k for k in usable if k != ref and k not in small]
+    if not ok:
+        info.reason = "no frame could be tracked"
+        return done(joints, fs_in)
+    jtype, a, o, s_ok = _screw(poses, [ref, *ok], ref, src, min_sweep_deg, force=True)
+    info.type_changed = jtype is not coarse.type
+    s = np.full(K, np.nan)
+    s[ref] = 0.0
+    s[ok] = s_ok[1:]
+    # untracked frames: followed along the joint from their tracked neighbours
+    orders = (usable[pos + 1 :], usable[:pos][::-1])
+    rev = jtype is JointType.REVOLUTE
+    win = math.radians(15.0) if rev else max(0.1 * np.ptp(s[np.isfinite(s)]), 3 * voxel)
+    s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win, frozenset(small))
+
+    # --- stage 3: joint optimisation, moving points re-chosen once ----------------------------
+    radii = [4 * voxel, 3 * voxel, 2 * voxel, 1.5 * voxel, 1.5 * voxel]
+    s = _wrap(jtype, s, ref)
+    raw_tree = cKDTree(cl[ref])
+
+    def src_normals(src: NDArray) -> NDArray:
+        _, idx = raw_tree.query(src, k=min(SRC_NORMAL_K, len(cl[ref])))
+        nb = cl[ref][idx] - cl[ref][idx].mean(axis=1, keepdims=True)
+        return np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))[1][:, :, 0]
+
+    sn = src_normals(src)
+    a, o, s, rms, inl = _optimise(jtype, a, o, s, src, targets, ref, voxel, radii, sn)
+    win2 = math.radians(8.0) if rev else 2 * voxel
+    s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2)
+    a, o, s, rms, inl = _optimise(jtype, a, o, s, src, targets, ref, voxel, radii[2:], sn)
+    mov2 = _moving_mask_joint(jtype, a, o, s, ref_pts, frames, ref, voxel)
+    if mov2.sum() >= 10:
+        src = pick(mov2)
+        targets = _moving_targets(frames, ref, ref_pts[~mov2], voxel)
+        s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2)
+        sn = src_normals(src)
+        a, o, s, rms, inl = _optimise(
+            jtype, a, o, s, src, targets, ref, voxel, [2 * voxel, 1.5 * voxel, 1.5 * voxel], sn
+        )
+    info.n_moving = len(src)
+    info.explained_fraction = float((mov & mov2).sum() / max(mov.sum(), 1))
+    info.rms_m, info.inlier_fraction = rms, inl
+    if not np.isfinite(rms):
+        warnings.warn(
+            "Joint refinement found no correspondences; keeping the coarse joint",
+            ConvergenceWarning,
+            stacklevel=2,
+        )
+        info.reason = "no correspondences"
+        return done(joints, fs_in)
+
+    # --- output in the node-trace convention: state 0 at the first usable frame ---------------
+    first = usable[0]
+    s = s - s[first]
+    fin = s[np.isfinite(s)]
+    if np.median(fin) < 0:  # opening direction positive
+        a, s = -a, -s
+        fin = -fin
+    ref_point = _move(
+        jtype, a, o, s[first] - s[ref] if np.isfinite(s[ref]) else 0.0, src.mean(axis=0)[None, :]
+    )[0]
+    # revolute origin: the axis point nearest the moving points' centroid
+    origin = o + ((ref_point - o) @ a) * a if jtype is JointType.REVOLUTE else ref_point
+    out = Joint(
+        type=jtype,
+        axis=a,
+        origin=origin,
+        lower=float(fin.min()),
+        upper=float(fin.max()),
+        name=coarse.name,
+        parent=coarse.parent,
+        reference_point=ref_point,
+    )
+    info.refined = True
+    return done([out], s[:, None])

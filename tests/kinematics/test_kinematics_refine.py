@@ -1,0 +1,208 @@
+"""Joint refinement from per-frame object clouds (kinematics.refine), on seeded ground truth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from artimodel.errors import KinematicsError
+from artimodel.geometry import (
+    axis_angle_error,
+    line_to_line_distance,
+    rotate_about_line,
+    rotation_about_axis,
+)
+from artimodel.kinematics.refine import refine_joints_from_clouds
+from artimodel.types import Joint, JointType
+
+
+def _unit(v):
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v)
+
+
+def _plate(rng, n, origin, u, v, size_u, size_v):
+    """Random points on a rectangle spanned by unit u, v from origin."""
+    a = rng.uniform(0, size_u, n)
+    b = rng.uniform(0, size_v, n)
+    return origin + a[:, None] * u + b[:, None] * v
+
+
+def _tilted_door_frames(seed=0, n_frames=12, noise=0.0015):
+    """A 0.7 x 0.5 m door plate hinged on a tilted axis, plus a static post; fresh samples and
+    Gaussian noise in every frame."""
+    rng = np.random.default_rng(seed)
+    axis = _unit([0.05, 0.08, 1.0])
+    origin = np.array([0.9, -0.5, 0.2])
+    u = _unit(np.cross(axis, [1.0, 0.0, 0.0]))  # from the hinge across the door
+    states = np.linspace(0.0, 1.1, n_frames) ** 1.3
+    clouds = []
+    for s in states:
+        door = _plate(rng, 2500, origin + 0.01 * u, u, axis, 0.7, 0.5)
+        door = rotate_about_line(door, axis, origin, s)
+        post = origin + rng.uniform(-0.02, 0.02, (300, 3)) + rng.uniform(0, 0.5, (300, 1)) * axis
+        post = post - 0.04 * u
+        cloud = np.vstack([door, post]) + rng.normal(0, noise, (2800, 3))
+        clouds.append(cloud)
+    truth = Joint(JointType.REVOLUTE, axis, origin, 0.0, float(states[-1]))
+    return clouds, states, truth
+
+
+def _coarse_from(truth, tilt_deg, shift_m=0.0, jtype=None):
+    """The true joint with its axis tilted by ``tilt_deg`` and its origin shifted."""
+    e = _unit(np.cross(truth.axis, [0.3, 1.0, 0.2]))
+    R = rotation_about_axis(e, math.radians(tilt_deg))
+    return Joint(
+        jtype or truth.type,
+        R @ truth.axis,
+        truth.origin + shift_m * e,
+        truth.lower,
+        truth.upper,
+        name="coarse",
+        reference_point=truth.origin + 0.3 * _unit(np.cross(truth.axis, e)),
+    )
+
+
+def test_revolute_plate_recovers_tilted_axis_from_a_far_coarse_axis():
+    clouds, states, truth = _tilted_door_frames(seed=0)
+    coarse = _coarse_from(truth, tilt_deg=25.0, shift_m=0.08)
+    assert math.degrees(axis_angle_error(coarse.axis, truth.axis)) > 20
+    joints, fs, info = refine_joints_from_clouds([coarse], clouds, return_info=True)
+    assert info.refined, info.reason
+    (j,) = joints
+    assert j.type is JointType.REVOLUTE
+    assert j.name == "coarse"
+    assert math.degrees(axis_angle_error(j.axis, truth.axis)) < 0.5
+    assert line_to_line_distance(j.axis, j.origin, truth.axis, truth.origin) < 0.005
+    sign = 1.0 if j.axis @ truth.axis > 0 else -1.0
+    err = np.degrees(np.abs(sign * (fs[:, 0] - fs[0, 0]) - (states - states[0])))
+    assert np.median(err) < 0.5 and err.max() < 1.5
+    # convention: zero at the first frame, opening positive, limits the observed range
+    assert fs[0, 0] == 0.0
+    assert j.lower == pytest.approx(fs[:, 0].min()) and j.upper == pytest.approx(fs[:, 0].max())
+    assert j.upper > 1.0
+
+
+def test_revolute_coarse_of_the_wrong_type_is_corrected():
+    clouds, _states, truth = _tilted_door_frames(seed=1, n_frames=10)
+    coarse = _coarse_from(truth, tilt_deg=60.0, jtype=JointType.PRISMATIC)
+    joints, _fs, info = refine_joints_from_clouds([coarse], clouds, return_info=True)
+    assert info.type_changed
+    assert joints[0].type is JointType.REVOLUTE
+    assert math.degrees(axis_angle_error(joints[0].axis, truth.axis)) < 0.5
+
+
+def _drawer_frames(seed=0, n_frames=10, noise=0.0015):
+    """An open box (bottom, two sides, back, front) slid along a slightly tilted axis out of a
+    static cabinet face."""
+    rng = np.random.default_rng(seed)
+    axis = _unit([-1.0, 0.06, 0.03])
+    ex, ey, ez = np.eye(3)
+    c0 = np.array([0.8, -0.2, 0.4])
+    states = np.linspace(0.0, 0.35, n_frames)
+    clouds = []
+    for s in states:
+        parts = [
+            _plate(rng, 800, c0, ex, ey, 0.45, 0.4),  # bottom
+            _plate(rng, 400, c0, ex, ez, 0.45, 0.15),  # side
+            _plate(rng, 400, c0 + 0.4 * ey, ex, ez, 0.45, 0.15),  # other side
+            _plate(rng, 400, c0 + 0.45 * ex, ey, ez, 0.4, 0.15),  # back
+            _plate(rng, 500, c0 - 0.02 * ex - 0.02 * ey, ey, ez, 0.44, 0.2),  # front
+        ]
+        box = np.vstack(parts) + s * axis
+        face = _plate(rng, 1500, c0 + np.array([0.0, -0.25, -0.1]), ey, ez, 0.9, 0.45)
+        face = face[(face[:, 1] < c0[1] - 0.03) | (face[:, 1] > c0[1] + 0.43)]
+        cloud = np.vstack([box, face])
+        clouds.append(cloud + rng.normal(0, noise, cloud.shape))
+    truth = Joint(JointType.PRISMATIC, axis, c0, 0.0, 0.35)
+    return clouds, states, truth
+
+
+def test_prismatic_box_recovers_slide_direction():
+    clouds, states, truth = _drawer_frames(seed=2)
+    coarse = _coarse_from(truth, tilt_deg=8.0)
+    joints, fs, info = refine_joints_from_clouds([coarse], clouds, return_info=True)
+    assert info.refined, info.reason
+    (j,) = joints
+    assert j.type is JointType.PRISMATIC
+    assert math.degrees(axis_angle_error(j.axis, truth.axis)) < 0.5
+    sign = 1.0 if j.axis @ truth.axis > 0 else -1.0
+    err = np.abs(sign * (fs[:, 0] - fs[0, 0]) - (states - states[0]))
+    assert np.median(err) < 0.003 and err.max() < 0.006
+
+
+def test_frames_without_points_get_nan_states():
+    clouds, _states, truth = _tilted_door_frames(seed=3, n_frames=10)
+    clouds[4] = np.zeros((0, 3))
+    joints, fs = refine_joints_from_clouds([_coarse_from(truth, 10.0)], clouds)
+    assert np.isnan(fs[4, 0]) and np.isfinite(np.delete(fs[:, 0], 4)).all()
+    assert math.degrees(axis_angle_error(joints[0].axis, truth.axis)) < 0.5
+
+
+def test_chain_is_returned_unchanged_unless_single_joint():
+    clouds, _states, truth = _tilted_door_frames(seed=4, n_frames=8)
+    j0 = _coarse_from(truth, 15.0)
+    j1 = _coarse_from(truth, 30.0)
+    j1.parent = 0
+    fs_in = np.zeros((8, 2))
+    joints, fs, info = refine_joints_from_clouds([j0, j1], clouds, fs_in, return_info=True)
+    assert not info.refined and "chains are not refined" in info.reason
+    assert joints[0] is j0 and joints[1] is j1 and fs is not None and fs.shape == (8, 2)
+    joints, fs = refine_joints_from_clouds([j0, j1], clouds, fs_in, single_joint=True)
+    assert len(joints) == 1 and fs.shape == (8, 1)
+    assert math.degrees(axis_angle_error(joints[0].axis, truth.axis)) < 0.5
+
+
+def test_bad_input_is_rejected_with_a_clear_message():
+    clouds, _states, truth = _tilted_door_frames(seed=5, n_frames=4)
+    with pytest.raises(KinematicsError, match="at least 2 per-frame object clouds"):
+        refine_joints_from_clouds([truth], clouds[:1])
+    with pytest.raises(KinematicsError, match=r"frame_states with shape \(4, 1\)"):
+        refine_joints_from_clouds([truth], clouds, np.zeros((3, 1)))
+    bad = [c.copy() for c in clouds]
+    bad[2][0, 0] = np.nan
+    with pytest.raises(ValueError, match="frame 2"):
+        refine_joints_from_clouds([truth], bad)
+
+
+def test_static_object_keeps_coarse_joint():
+    rng = np.random.default_rng(6)
+    base = rng.uniform(0, 0.5, (2000, 3))
+    clouds = [base + rng.normal(0, 0.001, base.shape) for _ in range(6)]
+    j = Joint(JointType.REVOLUTE, [0, 0, 1], [0, 0, 0], 0.0, 0.1)
+    joints, _fs, info = refine_joints_from_clouds([j], clouds, return_info=True)
+    assert not info.refined and "move" in info.reason
+    assert joints[0] is j
+
+
+def test_simulated_car_door_from_depth_frames(tmp_path):
+    """A small simulated recording with Kinect noise (10 frames): the object clouds from
+    ``pipeline.observe`` give the tilted hinge from a coarse joint of the wrong type. (The car
+    door, because its ground truth is consistent with its rendered frames to 0.1 mm; see the
+    report on the cabinet door and the dishwasher.)"""
+    pytest.importorskip("pybullet")
+    from artimodel.io.recording import load_recording
+    from artimodel.pipeline import observe, robot_pose_for_frame
+    from artimodel.sim import simulate_recording
+
+    path = simulate_recording("car_door", tmp_path / "rec", frames=10, demos=1, seed=3)
+    rec = load_recording(path)
+    eye = rec.meta.T_cam2world[:3, 3]
+    clouds = [
+        observe(rec.points(i), robot_pose_for_frame(rec, i), view_point=eye).points
+        for i in range(rec.n_frames)
+    ]
+    truth = rec.ground_truth.joints[0]
+    coarse = Joint(JointType.PRISMATIC, [1.0, 0.0, 0.0], truth.origin, 0.0, 0.5)
+    joints, fs = refine_joints_from_clouds([coarse], clouds)
+    (j,) = joints
+    assert j.type is JointType.REVOLUTE
+    # measured 0.15 deg / 4.8 mm / states 0.05 deg (Kinect noise; 0.02 deg / 0.1 mm noise-free)
+    assert math.degrees(axis_angle_error(j.axis, truth.axis)) < 1.0
+    assert line_to_line_distance(j.axis, j.origin, truth.axis, truth.origin) < 0.01
+    gt = rec.ground_truth.frame_states[:, 0]
+    sign = 1.0 if j.axis @ truth.axis > 0 else -1.0
+    err = np.degrees(np.abs(sign * (fs[:, 0] - fs[0, 0]) - (gt - gt[0])))
+    assert np.median(err) < 1.0
