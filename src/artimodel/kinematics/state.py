@@ -382,16 +382,19 @@ def _accumulate_moving_links(
     per pass. Returns the new reference points and labels."""
     links = [k for k in range(len(joints)) if np.any(lab == k)]
     static = ref[lab < 0]
-    if not links:
+    if not links or len(ref) >= max_points:  # nothing to add, or no room for it
         return ref, lab
     tree_static = cKDTree(static) if len(static) else None
-    # every frame's non-static points, moved back to the reference states by each link's joints
+    # every frame's non-static points (one per voxel), moved back to the reference states by each
+    # link's joints
     back: dict[int, list[NDArray[np.float64]]] = {k: [] for k in links}
     frame_of: list[NDArray[np.int64]] = []
     for i, c in enumerate(clouds):
         if not usable[i] or np.allclose(fs[i], rs):
             continue
-        cand = c if tree_static is None else c[tree_static.query(c, k=1)[0] > 1.5 * vox]
+        cand = voxel_downsample(c, vox)[0]
+        if tree_static is not None:
+            cand = cand[tree_static.query(cand, k=1)[0] > 1.5 * vox]
         if len(cand) == 0:
             continue
         for k in links:
@@ -399,32 +402,32 @@ def _accumulate_moving_links(
         frame_of.append(np.full(len(cand), i))
     if not frame_of:
         return ref, lab
-    B = {k: np.concatenate(back[k]) for k in links}
     Fr = np.concatenate(frame_of)
+    B, support = {}, {}
+    for k in links:
+        B[k] = np.concatenate(back[k])
+        # supported: a point of another frame lies within 1.5 voxels (among the 8 nearest)
+        d, j = cKDTree(B[k]).query(B[k], k=min(8, len(B[k])), distance_upper_bound=1.5 * vox)
+        d, j = d.reshape(len(B[k]), -1), j.reshape(len(B[k]), -1)
+        other = np.isfinite(d) & (Fr[np.minimum(j, len(Fr) - 1)] != Fr[:, None])
+        support[k] = other.any(axis=1)
     known = {k: ref[lab == k] for k in links}
+    free = np.ones(len(Fr), dtype=bool)  # not yet added to a link
     for _ in range(max_passes):
         best_d = np.full(len(Fr), np.inf)
         best_k = np.full(len(Fr), -1)
         for k in links:
-            d = cKDTree(known[k]).query(B[k], k=1)[0]
+            d = np.full(len(Fr), np.inf)
+            d[free] = cKDTree(known[k]).query(B[k][free], k=1)[0]
             better = d < best_d
             best_d[better], best_k[better] = d[better], k
         grown = False
         for k in links:
-            m = (best_k == k) & (best_d <= 3.0 * vox)
+            m = (best_k == k) & (best_d <= 3.0 * vox) & support[k]
             if not m.any():
                 continue
-            P, F = B[k][m], Fr[m]
-            # kept when a point of another frame lies within 1.5 voxels
-            good = np.zeros(len(P), dtype=bool)
-            for i in np.unique(F):
-                mine = np.equal(F, i)
-                if mine.all():
-                    continue
-                good[mine] = cKDTree(P[~mine]).query(P[mine], k=1)[0] <= 1.5 * vox
-            if not good.any():
-                continue
-            cent, _ = voxel_downsample(P[good], vox)
+            free &= ~m
+            cent, _ = voxel_downsample(B[k][m], vox)
             new = cent[cKDTree(known[k]).query(cent, k=1)[0] > vox]
             if len(new):
                 known[k] = np.vstack([known[k], new])
