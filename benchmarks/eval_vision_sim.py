@@ -15,8 +15,11 @@ from the trace joints): axis angle error [deg], axis position error [mm] (revolu
 maximum per-frame state error [deg or mm] (the states' changes from the first usable frame against
 the ground truth's, sign aligned with the axis) and the refinement's seconds. Objects known to
 have one joint (all but phone_arm) are refined with ``single_joint=True`` (node traces often
-split a sliding link into two; that count is the traces' column); phone_arm's chain is not
-refined ("chain").
+split a sliding link into two; that count is the traces' column); phone_arm is refined as a
+serial chain of 2 joints (``chain_joints=2``, with the traces' frame states, which decide the
+frames where only the root moves when the traces found the chain; otherwise the data do), and
+its refined joint k is compared with ground-truth joint k (not the nearest axis: both axes are
+vertical, so the nearest-axis angle says nothing about which joint was found).
 
 Usage::
 
@@ -117,17 +120,35 @@ def evaluate(name: str, seed: int, frames: int, cache: Path) -> dict:
             if ta.joints:
                 err, perr, _ = _axis_errors(ta.joints, gt.joints)
             single = EXPECTED.get(name, 1) == 1
-            if ta.joints and (single or len(ta.joints) == 1):
+            if ta.joints:
                 t0 = time.perf_counter()
+                n_exp = EXPECTED.get(name, 1)
+                fs_tr = np.full((len(obs), len(ta.joints)), np.nan)
+                ok_idx = [i for i, o in enumerate(obs) if o.skeleton is not None]
+                fs_tr[ok_idx] = ta.frame_states
                 rj, rs, info = refine_joints_from_clouds(
                     list(ta.joints),
                     [o.points for o in obs],
-                    None,
+                    fs_tr,
                     single_joint=single,
+                    chain_joints=None if single else n_exp,
                     return_info=True,
                 )
                 r_sec = time.perf_counter() - t0
-                if info.refined:
+                if info.refined and not single:  # a chain: joint k against ground truth k
+                    idx = list(range(len(gt.joints)))
+                    for gi, gj in enumerate(gt.joints):
+                        e = rj[gi]
+                        r_ang.append(float(np.degrees(axis_angle_error(e.axis, gj.axis))))
+                        r_pos.append(
+                            1000 * line_to_line_distance(e.axis, e.origin, gj.axis, gj.origin)
+                            if gj.type is JointType.REVOLUTE
+                            else float("nan")
+                        )
+                        e_s = _state_errors(e, rs[:, gi], gj, gt.frame_states[:, gi])
+                        r_smed.append(float(np.median(e_s)) if len(e_s) else float("nan"))
+                        r_smax.append(float(np.max(e_s)) if len(e_s) else float("nan"))
+                elif info.refined:
                     r_ang, r_pos, idx = _axis_errors(rj, gt.joints)
                     for gi, k in enumerate(idx):
                         e = _state_errors(rj[k], rs[:, k], gt.joints[gi], gt.frame_states[:, gi])

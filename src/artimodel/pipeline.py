@@ -313,19 +313,23 @@ def build_model(
             rep.notes.append(f"node traces gave no joint: {exc}")
         if rep.trace_joints and params.refine_trace_joints:
             t_ref = time.perf_counter()
-            refined, refined_states, rinfo = refine_joints_from_clouds(
-                rep.trace_joints,
-                [o.points for o in rep.observations],
-                rep.trace_analysis.frame_states,
-                random_state=params.random_state,
-                return_info=True,
-            )
+            try:
+                refined, refined_states, rinfo = refine_joints_from_clouds(
+                    rep.trace_joints,
+                    [o.points for o in rep.observations],
+                    rep.trace_analysis.frame_states,
+                    random_state=params.random_state,
+                    return_info=True,
+                )
+            except KinematicsError as exc:
+                rinfo = None
+                rep.notes.append(f"trace joints not refined on the object clouds: {exc}")
             rep.timings["refine"] = time.perf_counter() - t_ref
-            if rinfo.refined:
+            if rinfo is not None and rinfo.refined:
                 rep.trace_joints = refined
                 rep.trace_analysis.joints = refined
                 rep.trace_analysis.frame_states = refined_states
-            else:
+            elif rinfo is not None:
                 rep.notes.append(f"trace joints not refined on the object clouds: {rinfo.reason}")
     else:
         rep.notes.append(

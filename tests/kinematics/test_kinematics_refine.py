@@ -147,8 +147,14 @@ def test_chain_is_returned_unchanged_unless_single_joint():
     j1 = _coarse_from(truth, 30.0)
     j1.parent = 0
     fs_in = np.zeros((8, 2))
-    joints, fs, info = refine_joints_from_clouds([j0, j1], clouds, fs_in, return_info=True)
+    joints, fs, info = refine_joints_from_clouds(
+        [j0, j1], clouds, fs_in, refine_chains=False, return_info=True
+    )
     assert not info.refined and "chains are not refined" in info.reason
+    assert joints[0] is j0 and joints[1] is j1 and fs.shape == (8, 2)
+    # as a chain: one rigid link, no child motion to refine the second joint on
+    joints, fs, info = refine_joints_from_clouds([j0, j1], clouds, fs_in, return_info=True)
+    assert not info.refined and "chain" in info.reason
     assert joints[0] is j0 and joints[1] is j1 and fs is not None and fs.shape == (8, 2)
     joints, fs = refine_joints_from_clouds([j0, j1], clouds, fs_in, single_joint=True)
     assert len(joints) == 1 and fs.shape == (8, 1)
@@ -206,3 +212,63 @@ def test_simulated_car_door_from_depth_frames(tmp_path):
     sign = 1.0 if j.axis @ truth.axis > 0 else -1.0
     err = np.degrees(np.abs(sign * (fs[:, 0] - fs[0, 0]) - (gt - gt[0])))
     assert np.median(err) < 1.0
+
+
+def _two_link_chain_frames(seed=0, n_frames=16, noise=0.0015):
+    """A static post, link 1 (an L of two plates) hinged on the post about a tilted axis, and
+    link 2 (an L as well) hinged at link 1's far end about another tilted axis; frames move
+    joint 1 first (joint 2 still), then joint 2 (joint 1 still), as the simulated phone arm."""
+    rng = np.random.default_rng(seed)
+    a1 = _unit([0.04, -0.03, 1.0])
+    o1 = np.array([0.8, -0.3, 0.4])
+    u1 = _unit(np.cross(a1, [0.0, 1.0, 0.0]))  # along link 1
+    a2 = _unit([-0.05, 0.06, 1.0])
+    o2 = o1 + 0.45 * u1
+    u2 = _unit(np.cross(a2, np.cross(u1, a2)))  # link 2 continues along u1 at state 0
+    half = n_frames // 2
+    s1 = np.concatenate([np.linspace(0.0, 0.9, half), np.full(n_frames - half, 0.9)])
+    s2 = np.concatenate([np.zeros(half), np.linspace(0.0, 1.0, n_frames - half + 1)[1:]])
+    w1 = _unit(np.cross(a1, u1))
+    w2 = _unit(np.cross(a2, u2))
+    clouds = []
+    for t1, t2 in zip(s1, s2, strict=True):
+        l1 = np.vstack(
+            [
+                _plate(rng, 900, o1 + 0.03 * u1, u1, a1, 0.4, 0.12),
+                _plate(rng, 500, o1 + 0.03 * u1, u1, w1, 0.4, 0.08),
+            ]
+        )
+        l2 = np.vstack(
+            [
+                _plate(rng, 800, o2 + 0.03 * u2 + 0.13 * a2, u2, a2, 0.3, 0.15),
+                _plate(rng, 450, o2 + 0.03 * u2 + 0.13 * a2, u2, w2, 0.3, 0.08),
+            ]
+        )
+        l2 = rotate_about_line(rotate_about_line(l2, a2, o2, t2), a1, o1, t1)
+        l1 = rotate_about_line(l1, a1, o1, t1)
+        post = o1 + rng.uniform(-0.025, 0.025, (400, 3)) - rng.uniform(0, 0.3, (400, 1)) * a1
+        cloud = np.vstack([post, l1, l2])
+        clouds.append(cloud + rng.normal(0, noise, cloud.shape))
+    j1 = Joint(JointType.REVOLUTE, a1, o1, 0.0, 0.9, name="j1")
+    j2 = Joint(JointType.REVOLUTE, a2, o2, 0.0, 1.0, name="j2", parent=0)
+    return clouds, np.column_stack([s1, s2]), [j1, j2]
+
+
+def test_two_link_chain_recovers_both_axes():
+    clouds, states, truth = _two_link_chain_frames(seed=7)
+    c1 = _coarse_from(truth[0], tilt_deg=6.0, shift_m=0.02)
+    c2 = _coarse_from(truth[1], tilt_deg=8.0, shift_m=0.03)
+    c1.name, c2.name, c2.parent = "j1", "j2", 0
+    coarse_states = states + np.random.default_rng(1).normal(0, 0.002, states.shape)
+    joints, fs, info = refine_joints_from_clouds([c1, c2], clouds, coarse_states, return_info=True)
+    assert info.refined, info.reason
+    assert [j.name for j in joints] == ["j1", "j2"] and [j.parent for j in joints] == [-1, 0]
+    assert fs.shape == (len(clouds), 2)
+    for k, (j, t) in enumerate(zip(joints, truth, strict=True)):
+        assert j.type is JointType.REVOLUTE
+        # the coarse axes are 6 and 8 degrees off
+        assert math.degrees(axis_angle_error(j.axis, t.axis)) < 1.0, k
+        assert line_to_line_distance(j.axis, j.origin, t.axis, t.origin) < 0.01, k
+        sign = 1.0 if j.axis @ t.axis > 0 else -1.0
+        err = np.degrees(np.abs(sign * fs[:, k] - states[:, k]))
+        assert np.median(err) < 1.0, k

@@ -37,10 +37,29 @@ Measured (``benchmarks/eval_vision_sim.py``, Kinect noise): on noise-free frames
 segmentation the car door comes out within 0.02 degrees / 0.1 mm, so what remains with noise
 is the sensor's (depth terraces, edge blur).
 
-Multi-joint chains (``len(joints) > 1``) are returned unchanged unless ``single_joint=True``: a
-second link moves relative to the first, so one rigid moving segment does not describe them. (The
-share of moving points that one refined joint explains does not tell a chain from one link: 0.81
-to 0.86 on the simulated car door, 0.81 to 0.98 on the phone arm.)
+Serial chains (``joints[i].parent == i - 1``, e.g. the phone arm; ``single_joint=False``,
+``refine_chains=True``, or ``chain_joints=n`` when the traces found fewer joints than the
+caller knows) are refined level by level: (a) the frames where the whole moving part moves
+rigidly with the root (the child links still): with coarse chain states, the longest run of
+frames where no child state changes by more than ``COARSE_STILL`` of its range; without them,
+the longest run of frame-to-frame steps whose rigid ICP explains ``CHAIN_RIGID`` of the best
+step's share of points and where a second rigid motion explains no more than ``CHAIN_SECOND``
+of them; (b) the root refined as one joint on those frames only; (c) the root's
+state in the other frames by a 1-D search (then Gauss-Newton) on the moving points its motion
+explains (its link, re-chosen once); (d) the static part removed and the root's motion undone
+in every frame, and the rest of the chain refined on those clouds (recursively), which puts the
+child joints in the chain convention (geometry with the ancestors at state 0, the first usable
+frame). The children are fitted on the frames whose root state is within
+``CHILD_ROOT_TOL_DEG`` of a frame where they move: with the root undone, the parent link seen
+from another side in the other frames looks like moving points (that tilted the phone arm's
+distal axis by 7 to 30 degrees). Measured (``benchmarks/eval_vision_sim.py --objects
+phone_arm``, Kinect noise, seeds 0-2, without coarse states for seeds 0 and 1, whose traces
+found one joint): root 0.4 to 0.9 degrees / 4 to 12 mm, distal joint 0.8 to 1.0 degrees / 11 to
+46 mm; noise-free 0.1 degrees / 2 mm and 0.05 degrees / 3 mm. The distal joint's position is
+the weak part, and it is the sensor's: fitted on the ground-truth link-2 points with the
+ground-truth root undone it is still 21 to 27 mm off (1 mm noise-free). Without coarse states
+the rigid-step test is weak: a link turning within its own plane (a horizontal plate on a
+vertical axis) slides within itself and its step looks rigid.
 """
 
 from __future__ import annotations
@@ -67,6 +86,25 @@ __all__ = ["RefineInfo", "refine_joints_from_clouds"]
 #: biased the axis by 0.5 to 0.9 degrees on the simulated doors (0.2 to 0.5 with these).
 SRC_NORMAL_K = 30
 
+#: A frame moves the links of a chain rigidly with the reference frame when the tracked moving
+#: points find a frame point within 1.5 voxels at least this share as often as in the frames
+#: next to the reference (simulated phone arm: 0.8 to 0.95 of that level while only the root
+#: moves, below 0.6 once the distal link has turned by 10 degrees).
+CHAIN_RIGID = 0.8
+
+#: ... and when a second rigid motion of the points the first leaves unexplained explains at most
+#: this share of all points (phone arm: 0.01 to 0.10 while only the root moves, 0.12 to 0.27 at
+#: the distal link's fastest steps; a link turning within its own plane gains little).
+CHAIN_SECOND = 0.11
+
+#: With coarse states of a chain, a step between frames is rigid while no child joint's coarse
+#: state changes by more than this share of its range.
+COARSE_STILL = 0.02
+
+#: The rest of a chain is refined on the frames whose root state lies within this many degrees
+#: (2 voxels for a prismatic root) of a frame where a child link moves.
+CHILD_ROOT_TOL_DEG = 3.0
+
 
 @dataclass
 class RefineInfo:
@@ -92,7 +130,12 @@ class RefineInfo:
         True when the tracked motion gave another joint type than the coarse joint's.
     poses : ndarray, shape (n_frames, 4, 4)
         Tracked rigid poses of the moving link (reference frame to each frame); NaN where a frame
-        was unusable.
+        was unusable. For a chain: the root's.
+    chain : list of RefineInfo
+        For a chain: the root's refinement, then the rest's (on the root-undone clouds).
+    chain_fraction : ndarray, shape (n_frames,)
+        For a chain: share of the previous frame's moving points that one rigid motion moves
+        onto frame k (NaN for the first usable frame and unusable ones); the rigid-step test.
     """
 
     refined: bool = False
@@ -105,6 +148,8 @@ class RefineInfo:
     explained_fraction: float = math.nan
     type_changed: bool = False
     poses: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4, 4)))
+    chain: list[RefineInfo] = field(default_factory=list)
+    chain_fraction: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -468,6 +513,64 @@ def _optimise(
 # ----------------------------------------------------------------------------------------------
 
 
+def _track(
+    poses: NDArray,
+    src: NDArray,
+    targets: list[_Frame | None],
+    usable: list[int],
+    ref: int,
+    small: set[int],
+    voxel: float,
+    tau: float,
+    min_sweep_deg: float,
+    radii_track: list[float],
+) -> None:
+    """Stage 2: register ``src`` (reference frame) to every usable frame not in ``small`` by
+    rigid ICP, frame after frame in time order outward from ``ref`` with a constant-velocity
+    prediction (and a pose on the provisional screw axis as a further start). Fills ``poses``
+    (shape (n_frames, 4, 4)) in place; ``poses[ref]`` must be the identity."""
+    pos = usable.index(ref)
+    for order in (usable[pos + 1 :], usable[:pos][::-1]):
+        hist: list[int] = [ref]
+        for k in order:
+            if k in small:
+                continue
+            prev = poses[hist[-1]]
+            if len(hist) >= 2:  # constant velocity per frame index
+                prev2 = poses[hist[-2]]
+                step = prev @ np.linalg.inv(prev2)
+                n_step = abs(k - hist[-1]) / max(abs(hist[-1] - hist[-2]), 1)
+                rv = Rotation.from_matrix(step[:3, :3]).as_rotvec() * n_step
+                dT = np.eye(4)
+                dT[:3, :3] = Rotation.from_rotvec(rv).as_matrix()
+                dT[:3, 3] = step[:3, 3] * n_step
+                T0 = dT @ prev
+            else:
+                T0 = prev
+            screw = _screw(poses, hist, ref, src, min_sweep_deg) if len(hist) >= 3 else None
+            inits = [T0, prev]
+            if screw is not None:
+                inits.append(_best_along_screw(screw, src, targets[k].tree, T0, voxel, tau))
+            best = None
+            for i_init, init in enumerate(inits):
+                T, _frac = _icp(
+                    src,
+                    targets[k].pts,
+                    targets[k].nrm,
+                    targets[k].tree,
+                    init,
+                    radii_track,
+                    huber=voxel,
+                )
+                cost = _trim_cost(_apply(T, src), targets[k].tree, tau)
+                if i_init > 0:
+                    cost = cost / 0.8  # continuity: the prediction wins unless clearly worse
+                if best is None or cost < best[1]:
+                    best = (T, cost)
+            poses[k] = best[0]
+            hist.append(k)
+
+
 def _moving_targets(frames: list[_Frame | None], ref: int, static: NDArray, voxel: float):
     """Each frame's points that the reference's static points do not explain (the moving link's
     candidates): correspondences to the static base would pull the link towards staying put."""
@@ -521,6 +624,258 @@ def _moving_mask_joint(
     return np.median(d_st, axis=0) - np.median(d_mv, axis=0) > 0.5 * voxel
 
 
+# ----------------------------------------------------------------------------------------------
+# serial chains
+
+
+def _serial_chain(joints: list[Joint]) -> bool:
+    """True when ``joints`` is a serial chain in order (root first, each the previous's child)."""
+    return joints[0].parent == -1 and all(j.parent == i for i, j in enumerate(joints[1:]))
+
+
+def _state_cost(jtype, a, o, g: float, pts: NDArray, tree: cKDTree, tau: float, keep: float):
+    """One-sided trimmed distance of the points moved by ``g`` to a frame (its tree): the
+    points of one link only, while the frame also shows the other links."""
+    d = np.minimum(tree.query(_move(jtype, a, o, g, pts), k=1, distance_upper_bound=tau)[0], tau)
+    m = max(1, int(keep * len(d)))
+    return float(np.mean(np.partition(d, m - 1)[:m]))
+
+
+def _search_state(jtype, a, o, centre, window, pts, frame: _Frame, voxel, tau, keep) -> float:
+    """Grid search of one frame's state (relative to the points' frame) then a few Gauss-Newton
+    steps on the Huber-weighted point-to-plane distances."""
+    rev = jtype is JointType.REVOLUTE
+    step = math.radians(0.5) if rev else voxel / 4
+    sub = pts[:: max(1, len(pts) // 200)]
+    grid = centre + np.arange(-window, window + step, 4 * step)
+    g0 = grid[
+        int(np.argmin([_state_cost(jtype, a, o, g, sub, frame.tree, tau, keep) for g in grid]))
+    ]
+    fine = g0 + np.arange(-4 * step, 4.5 * step, step)
+    g = fine[
+        int(np.argmin([_state_cost(jtype, a, o, x, sub, frame.tree, tau, keep) for x in fine]))
+    ]
+    for _ in range(6):
+        p = _move(jtype, a, o, g, pts)
+        d, j = frame.tree.query(p, k=1, distance_upper_bound=2 * voxel)
+        ok = np.isfinite(d)
+        if ok.sum() < 6:
+            break
+        p, q, n = p[ok], frame.pts[j[ok]], frame.nrm[j[ok]]
+        r = np.einsum("ij,ij->i", n, p - q)
+        jac = np.einsum("ij,ij->i", n, np.cross(a, p - o)) if rev else n @ a
+        w = np.minimum(1.0, voxel / np.maximum(np.abs(r), 1e-12))
+        h = float(np.sum(w * jac * jac))
+        if h <= 1e-12:
+            break
+        dg = -float(np.sum(w * jac * r)) / h
+        g += float(np.clip(dg, -step, step))
+        if abs(dg) < 1e-6:
+            break
+    return g
+
+
+def _refine_chain(
+    joints: list[Joint],
+    cl: list[NDArray],
+    frames: list[_Frame | None],
+    usable: list[int],
+    voxel: float,
+    info: RefineInfo,
+    kw: dict,
+    rng: np.random.Generator,
+    max_points: int,
+    coarse_states: NDArray | None = None,
+) -> tuple[list[Joint], NDArray] | None:
+    """Refine a serial chain (root first): the root on the frames where everything it carries
+    moves rigidly with it, then the rest on the clouds with the root's motion undone. Returns
+    None (and sets ``info.reason``) when that is not possible."""
+    K = len(cl)
+    tau = 3.0 * voxel
+    # --- frames where the moving part is one rigid body (the child links still) -------------
+    # Each frame's moving candidates (points the static part of the frame with the most points
+    # does not explain) registered to the next frame by rigid ICP:
+    # while only the root moves, the step is rigid and most points find a partner; once a child
+    # link moves, its points do not. The longest run of rigid steps gives the root's frames.
+    ref0 = max(usable, key=lambda k: len(frames[k].pts))
+    ref_pts = frames[ref0].pts
+    if len(ref_pts) > 4 * max_points:
+        ref_pts = ref_pts[np.sort(rng.choice(len(ref_pts), 4 * max_points, replace=False))]
+    mov = _moving_mask_free(ref_pts, frames, ref0, tau)
+    if mov.sum() < 10:
+        info.reason = f"only {int(mov.sum())} reference points move (need 10)"
+        return None
+    static = ref_pts[~mov]
+    targets = _moving_targets(frames, ref0, static, voxel)
+    radii = [6 * voxel, 4 * voxel, 2.5 * voxel, 1.5 * voxel]
+    step_frac = np.full(len(usable), np.nan)  # step from usable[i - 1] to usable[i]
+    step_gain = np.zeros(len(usable))
+    T_prev = np.eye(4)
+    for i in range(1, len(usable)):
+        a_f, b_f = targets[usable[i - 1]], targets[usable[i]]
+        p = a_f.pts
+        if len(p) > max_points:
+            p = p[:: len(p) // max_points + 1]
+        best_T, best_c = None, math.inf
+        for init in (T_prev, np.eye(4)):
+            T, _ = _icp(p, b_f.pts, b_f.nrm, b_f.tree, init, radii, huber=voxel)
+            c = _trim_cost(_apply(T, p), b_f.tree, tau)
+            if c < best_c:
+                best_T, best_c = T, c
+        T_prev = best_T
+        d = b_f.tree.query(_apply(best_T, p), k=1)[0]
+        step_frac[i] = float(np.mean(d < 1.5 * voxel))
+        # a second rigid motion for the points the first leaves unexplained
+        u = d >= 1.5 * voxel
+        if u.sum() >= 10:
+            gain = 0.0
+            for init in (best_T, np.eye(4)):
+                T2, _ = _icp(p[u], b_f.pts, b_f.nrm, b_f.tree, init, radii, huber=voxel)
+                d2 = b_f.tree.query(_apply(T2, p[u]), k=1)[0]
+                gain = max(gain, float(np.sum(d2 < 1.5 * voxel)) / len(p))
+            step_gain[i] = gain
+    fin = step_frac[np.isfinite(step_frac)]
+    level = float(np.percentile(fin, 90)) if len(fin) else 1.0
+    rigid_step = (
+        np.isfinite(step_frac) & (step_frac >= CHAIN_RIGID * level) & (step_gain <= CHAIN_SECOND)
+    )
+    info.chain_fraction = np.full(K, np.nan)
+    info.chain_fraction[usable] = step_frac
+    if coarse_states is not None and np.isfinite(coarse_states[usable][:, 1:]).all():
+        # the coarse (node-trace) states of the child joints, when given, decide instead: a
+        # step is rigid while no child state changes by more than 2 % of its range
+        c = coarse_states[usable][:, 1:]
+        rng_c = np.maximum(np.ptp(c, axis=0), 1e-9)
+        dc = np.abs(np.diff(c, axis=0)) / rng_c
+        rigid_step = np.concatenate([[False], np.all(dc <= COARSE_STILL, axis=1)])
+    runs, start = [], None  # runs of frames joined by rigid steps
+    for i in range(len(usable)):
+        if i > 0 and rigid_step[i]:
+            continue
+        if start is not None:
+            runs.append((start, i - 1))
+        start = i
+    runs.append((start, len(usable) - 1))
+    lo, hi = max(runs, key=lambda r: (r[1] - r[0], -r[0]))
+    rigid = usable[lo : hi + 1]
+    others = [k for k in usable if k not in set(rigid)]
+    if len(rigid) < 3 or not others:
+        info.reason = (
+            f"chain: the links move rigidly together in {len(rigid)} of {len(usable)} frames "
+            "(need 3 or more, and at least one frame where a child link moves)"
+        )
+        return None
+    ref = max(rigid, key=lambda k: len(frames[k].pts))
+    ref_pts = frames[ref].pts
+    if len(ref_pts) > 4 * max_points:
+        ref_pts = ref_pts[np.sort(rng.choice(len(ref_pts), 4 * max_points, replace=False))]
+    src = ref_pts[_moving_mask_free(ref_pts, frames, ref, tau)]
+    if len(src) > max_points:
+        src = src[np.sort(rng.choice(len(src), max_points, replace=False))]
+    empty = np.zeros((0, 3))
+    (j0,), s0, i0 = refine_joints_from_clouds(
+        [joints[0]], [cl[k] if k in set(rigid) else empty for k in range(K)], None, **kw
+    )
+    info.chain.append(i0)
+    if not i0.refined:
+        info.reason = f"chain root not refined: {i0.reason}"
+        return None
+    s0 = s0[:, 0].copy()
+    t0, a0, o0 = j0.type, j0.axis, j0.origin
+    # --- the root's state where a child moves: from the points its motion explains ----------
+    pts = src
+    rev = t0 is JointType.REVOLUTE
+    span = float(np.nanmax(s0) - np.nanmin(s0))
+    win = math.radians(20.0) if rev else 0.3 * span + 3 * voxel
+    for keep in (0.5, 0.9):
+        for k in others:
+            near_k = min(rigid, key=lambda r, k=k: abs(r - k))
+            centre = (s0[k] if np.isfinite(s0[k]) and keep > 0.5 else s0[near_k]) - s0[ref]
+            s0[k] = s0[ref] + _search_state(
+                t0, a0, o0, centre, win, pts, targets[k], voxel, tau, keep
+            )
+        win = math.radians(3.0) if rev else 2 * voxel
+        # link of the root: the moving points its motion explains in the frames that differ
+        test = sorted(others, key=lambda k: -min(abs(k - r) for r in rigid))[:4]
+        d = np.median(
+            [targets[k].tree.query(_move(t0, a0, o0, s0[k] - s0[ref], src), k=1)[0] for k in test],
+            axis=0,
+        )
+        on_root = d < 1.5 * voxel
+        if on_root.sum() < 10:
+            info.reason = f"chain: only {int(on_root.sum())} points follow the root joint"
+            return None
+        pts = src[on_root]
+    first = usable[0]
+    s0 = s0 - s0[first]
+    # --- the rest of the chain on the clouds with the root's motion undone -------------------
+    st_tree = cKDTree(static) if len(static) else None
+    # The child links are fitted on the frames where the root rests near where the children
+    # move (when there are 3 such frames): with the root's motion undone, the parent link seen
+    # from another side in the other frames would look like moving points.
+    s_oth = np.array([s0[k] for k in others])
+    tol = math.radians(CHILD_ROOT_TOL_DEG) if rev else 2 * voxel
+    keep_k = {k for k in usable if np.isfinite(s0[k]) and np.min(np.abs(s_oth - s0[k])) <= tol}
+    if len(keep_k) < 3:
+        keep_k = set(usable)
+    unrooted = []
+    for k in range(K):
+        if k not in keep_k or not np.isfinite(s0[k]):
+            unrooted.append(empty)
+            continue
+        c = cl[k]
+        if st_tree is not None:
+            c = c[st_tree.query(c, k=1)[0] > 1.5 * voxel]
+        unrooted.append(_move(t0, a0, o0, -s0[k], c) if len(c) else empty)
+    sub = [
+        Joint(
+            type=j.type,
+            axis=j.axis,
+            origin=j.origin,
+            lower=j.lower,
+            upper=j.upper,
+            name=j.name,
+            parent=j.parent - 1,
+            reference_point=j.reference_point,
+        )
+        for j in joints[1:]
+    ]
+    rest, s_rest, i_rest = refine_joints_from_clouds(sub, unrooted, None, **kw)
+    info.chain.append(i_rest)
+    if not i_rest.refined:
+        info.reason = (
+            f"chain: child joint(s) not refined on the root-undone clouds: {i_rest.reason}"
+        )
+        return None
+    # the root's frames left out of the children's fit: the children rest there (at the state
+    # of the root's frames that were fitted); then zero at the first usable frame again
+    s_rest = s_rest.copy()
+    fitted = [k for k in rigid if k in keep_k and np.all(np.isfinite(s_rest[k]))]
+    if fitted:
+        still = np.median(s_rest[fitted], axis=0)
+        for k in rigid:
+            if k not in keep_k:
+                s_rest[k] = still
+    off = s_rest[first]
+    out = [j0]
+    for i_j, (j, orig) in enumerate(zip(rest, joints[1:], strict=True)):
+        j.name, j.parent = orig.name, orig.parent
+        if np.isfinite(off[i_j]) and off[i_j] != 0.0:
+            s_rest[:, i_j] -= off[i_j]
+            j.lower, j.upper = j.lower - off[i_j], j.upper - off[i_j]
+            if j.reference_point is not None:
+                j.reference_point = _move(
+                    j.type, j.axis, j.origin, off[i_j], j.reference_point[None]
+                )[0]
+        out.append(j)
+    info.reference_frame = ref
+    info.n_moving = i0.n_moving + i_rest.n_moving
+    info.rms_m = i0.rms_m
+    info.inlier_fraction = i0.inlier_fraction
+    info.poses = i0.poses
+    return out, np.column_stack([s0, s_rest])
+
+
 def refine_joints_from_clouds(
     joints: list[Joint],
     clouds: list[ArrayLike],
@@ -533,6 +888,8 @@ def refine_joints_from_clouds(
     single_joint: bool = False,
     random_state: int | None = 0,
     return_info: bool = False,
+    refine_chains: bool = True,
+    chain_joints: int | None = None,
 ) -> tuple[list[Joint], NDArray[np.float64]] | tuple[list[Joint], NDArray[np.float64], RefineInfo]:
     """Refine a coarse (node-trace) joint on the per-frame object clouds.
 
@@ -563,6 +920,16 @@ def refine_joints_from_clouds(
     random_state : int or None
     return_info : bool
         Also return a :class:`RefineInfo`.
+    refine_chains : bool
+        Refine several joints that form a serial chain (``joints[i].parent == i - 1``): the root
+        on the frames where the whole moving part moves rigidly (the child links still), the
+        root's state of the other frames from the points its motion explains, then the rest of
+        the chain on the clouds with the root's motion undone (recursively). False returns a
+        chain unchanged.
+    chain_joints : int, optional
+        Refine as a serial chain of this many joints even when ``joints`` holds fewer (the node
+        traces often miss a link; the caller may know better). The missing joints are copies of
+        the last one, children of the previous.
 
     Returns
     -------
@@ -602,7 +969,29 @@ def refine_joints_from_clouds(
     if not movable:
         info.reason = "no non-rigid joint to refine"
         return done(joints, fs_in)
-    if n_j > 1 and not single_joint:
+    n_chain = chain_joints if chain_joints is not None else n_j
+    want_chain = refine_chains and not single_joint and n_chain > 1
+    if want_chain:
+        chain_in = list(joints)
+        while len(chain_in) < n_chain:
+            last = chain_in[-1]
+            chain_in.append(
+                Joint(
+                    type=last.type,
+                    axis=last.axis,
+                    origin=last.origin,
+                    lower=last.lower,
+                    upper=last.upper,
+                    name=f"joint_{len(chain_in)}",
+                    parent=len(chain_in) - 1,
+                    reference_point=last.reference_point,
+                )
+            )
+        chain_in = chain_in[:n_chain]
+        if not _serial_chain(chain_in) or any(j.type is JointType.RIGID for j in chain_in):
+            info.reason = "the coarse joints do not form a serial chain of non-rigid joints"
+            return done(joints, fs_in)
+    elif n_j > 1 and not single_joint:
         info.reason = (
             f"{n_j} coarse joints: chains are not refined (pass single_joint=True when the object "
             "is known to have one joint)"
@@ -629,6 +1018,21 @@ def refine_joints_from_clouds(
     if len(usable) < 3:
         info.reason = "fewer than 3 frames after downsampling"
         return done(joints, fs_in)
+    if want_chain:
+        kw = dict(
+            voxel_m=voxel,
+            max_points=max_points,
+            min_sweep_deg=min_sweep_deg,
+            min_frame_points=min_frame_points,
+            random_state=random_state,
+            return_info=True,
+        )
+        cs = fs_in if fs_in.shape[1] == n_chain else None
+        res = _refine_chain(chain_in, cl, frames, usable, voxel, info, kw, rng, max_points, cs)
+        if res is None:
+            return done(joints, fs_in)
+        info.refined = True
+        return done(*res)
     ref = max(usable, key=lambda k: len(frames[k].pts))
     info.reference_frame = ref
     ref_pts = frames[ref].pts
@@ -661,46 +1065,7 @@ def refine_joints_from_clouds(
     n_tgt = np.array([len(targets[k].pts) for k in usable])
     n_ref = len(targets[ref].pts)
     small = {k for k, n in zip(usable, n_tgt, strict=True) if n < 0.25 * n_ref and k != ref}
-    for order in (usable[pos + 1 :], usable[:pos][::-1]):
-        hist: list[int] = [ref]
-        for k in order:
-            if k in small:
-                continue
-            prev = poses[hist[-1]]
-            if len(hist) >= 2:  # constant velocity per frame index
-                prev2 = poses[hist[-2]]
-                step = prev @ np.linalg.inv(prev2)
-                n_step = abs(k - hist[-1]) / max(abs(hist[-1] - hist[-2]), 1)
-                rv = Rotation.from_matrix(step[:3, :3]).as_rotvec() * n_step
-                dT = np.eye(4)
-                dT[:3, :3] = Rotation.from_rotvec(rv).as_matrix()
-                dT[:3, 3] = step[:3, 3] * n_step
-                T0 = dT @ prev
-            else:
-                T0 = prev
-            screw = _screw(poses, hist, ref, src, min_sweep_deg) if len(hist) >= 3 else None
-            inits = [T0, prev]
-            if screw is not None:
-                inits.append(_best_along_screw(screw, src, targets[k].tree, T0, voxel, tau))
-            best = None
-            for i_init, init in enumerate(inits):
-                T, _frac = _icp(
-                    src,
-                    targets[k].pts,
-                    targets[k].nrm,
-                    targets[k].tree,
-                    init,
-                    radii_track,
-                    huber=voxel,
-                )
-                cost = _trim_cost(_apply(T, src), targets[k].tree, tau)
-                if i_init > 0:
-                    cost = cost / 0.8  # continuity: the prediction wins unless clearly worse
-                if best is None or cost < best[1]:
-                    best = (T, cost)
-            poses[k] = best[0]
-            hist.append(k)
-    # screw axis of the tracked poses
+    _track(poses, src, targets, usable, ref, small, voxel, tau, min_sweep_deg, radii_track)
     # screw axis of the tracked poses
     ok = [k for k in usable if k != ref and k not in small]
     if not ok:
