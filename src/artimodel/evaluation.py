@@ -299,7 +299,7 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
                 res.setdefault("frame_failures", []).append(f"{type(exc).__name__}: {exc}")
                 continue
             if ob.skeleton is not None:
-                recog_frames.append(ob.skeleton)
+                recog_frames.append((ob.skeleton, ob.points))
             if model.reference_points is not None:
                 est = estimate_state(model, ob.points)
                 errs.append(np.abs(est - s))
@@ -399,22 +399,27 @@ def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dic
 
 
 def _recognition(results: list[dict[str, Any]], only: str | None = None) -> dict[str, Any]:
-    """Top-1 recognition: every frame's skeleton against one model per object (the first seed's
-    model of each object built in this run); ``only`` restricts the queries to one object."""
+    """Top-1 recognition: every frame (skeleton and object cloud) against one model per object
+    (the first seed's model with a skeleton of each object built in this run); ``only``
+    restricts the queries to one object. Each frame is ranked once (``recognised_as``)."""
     from .recognition import recognize
 
     refs: dict[str, Any] = {}
     for r in results:
         if "model" in r and r["model"].skeleton is not None and r["object"] not in refs:
             refs[r["object"]] = r["model"]
+    candidates = list(refs.items())
     hits = total = 0
     for r in results:
         if only is not None and r["object"] != only:
             continue
-        for sk in r.get("recognition_skeletons", []):
-            ranking = recognize(sk, list(refs.items()))
-            total += 1
-            hits += bool(ranking and ranking[0][0] == r["object"])
+        if "recognised_as" not in r:
+            r["recognised_as"] = [
+                (recognize(sk, candidates, points=pts) or [(None, 0.0)])[0][0]
+                for sk, pts in r.get("recognition_skeletons", [])
+            ]
+        total += len(r["recognised_as"])
+        hits += sum(name == r["object"] for name in r["recognised_as"])
     return {
         "recognition_top1": hits / total if total else math.nan,
         "n_recognition": total,

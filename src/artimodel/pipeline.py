@@ -415,7 +415,17 @@ def build_model(
         )
     else:
         rep.notes.append("no state reference: the frames' joint states are unknown")
-    first_good = next((k for k, o in enumerate(rep.observations) if o.skeleton is not None), None)
+    # the model's skeleton: that of the reference frame (the usable frame with the most points,
+    # as make_state_reference picks it), whose joint state is reference_state; else the first
+    with_skeleton = [k for k, o in enumerate(rep.observations) if o.skeleton is not None]
+    first_good = with_skeleton[0] if with_skeleton else None
+    finite = []
+    if ref_points is not None:
+        finite = [k for k in usable if np.all(np.isfinite(frame_states[k]))]
+    if finite:
+        k_ref = max(finite, key=lambda k: len(rep.observations[k].points))
+        if rep.observations[k_ref].skeleton is not None:
+            first_good = k_ref
     rep.timings["reference"] = time.perf_counter() - t0
     report(progress, "reference", 1.0)
 

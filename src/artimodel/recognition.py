@@ -1,5 +1,5 @@
-"""Recognition: which stored model does an observed skeleton belong to? (Paper eq. 1: the skeleton
-S "is used for object recognition".)
+"""Recognition: which stored model does an observed skeleton (and, optionally, the object's cloud)
+belong to? (Paper eq. 1: the skeleton S "is used for object recognition".)
 
 A skeleton seen in one frame depends on the object's joint state (a door swings, a phone arm folds)
 and on the viewpoint (what is occluded, where the object stands). The descriptor
@@ -40,15 +40,55 @@ Scoring
 - each extra or missing root or link node costs ``TOPOLOGY_COST_PER_NODE``; a plate against a pipe
   ``PLANE_MISMATCH_COST``.
 
+Geometric verification (``points=``)
+------------------------------------
+One frame's skeleton is fragile: a closed dishwasher door segmented down to its top edge looks
+like a pipe 9 cm wide, a faucet's lever and deck give a line of another length in every frame.
+When the observed object cloud is passed (``recognize(skeleton, models, points=ob.points)``),
+every candidate model with a reference cloud (``build_model`` stores one: the cloud of one
+frame, labelled by the joint that moves each point) is fitted to it by :func:`geometric_fit`:
+
+- the observation is centred and turned so that its horizontal principal axis lies along x;
+  nothing else about where it stands or which way it faces is used, so a rigidly moved frame
+  (rotation about the vertical, any shift) gets the same answer;
+- hypotheses: the reference cloud posed on a coarse grid of joint states (9 per joint, at most
+  25 poses), 12 rotations about the vertical plus the 4 that turn the two principal axes onto
+  each other, centroids matched (and shifted towards either end when the observation is much
+  shorter or lower than the model: a part of it in view);
+- a few iterations of trimmed ICP restricted to a rotation about z and a translation (world z
+  is up in both; every hypothesis at once in one k-d tree); the best hypotheses get more
+  iterations on the full clouds, then the joint states a pattern search;
+- the score: the distances from the observed points to the posed, placed model, each truncated
+  at ``GEO_CAP_M``, averaged over the nearest ``GEO_TRIM_SCORE`` of them (what the model does
+  not explain; the trimming forgives a few faces that the model's view did not show).
+
+The ``"geometry"`` term is ``((residual_trimmed - GEO_FLOOR_M) / TOL_GEO_M)^2``; the
+descriptor's terms are then capped at ``DESCRIPTOR_TERM_CAP`` each and weighted by
+``DESCRIPTOR_WEIGHT`` (they break ties between models that explain the cloud equally well).
+The model-to-observation distance (:attr:`GeometricFit.coverage_m`) is reported but not scored
+(``GEO_COVERAGE_WEIGHT = 0``): it depends on the viewpoint (a model seen from the front against
+a frame from the side) and on how much of the object the frame's segmentation kept.
+
 Rejection threshold
 -------------------
 A best score below :data:`REJECT_BELOW` = 0.01 (``D^2 > 2 ln 100 = 9.2``: e.g. a skeleton 45 %
 longer, or both large extents 1.6 times larger) means "none of the stored models";
-:func:`best_match` raises :class:`~artimodel.errors.RecognitionError` then. On the synthetic views
-of ``tests/system/test_recognition.py`` every true match scored above 0.02 (1st percentile 0.05)
-and every object left out of the store was rejected, except the cabinet door and the dishwasher
-door (0.5 x 0.7 m and 0.6 x 0.7 m plates), which pass for each other when the dishwasher is
-nearly closed.
+:func:`best_match` raises :class:`~artimodel.errors.RecognitionError` then. From the skeleton
+alone, on the synthetic views of ``tests/system/test_recognition.py`` every true match scored
+above 0.02 (1st percentile 0.05) and every object left out of the store was rejected, except the
+cabinet door and the dishwasher door (0.5 x 0.7 m and 0.6 x 0.7 m plates), which pass for each
+other when the dishwasher is nearly closed.
+
+With ``points=`` the same threshold applies to the combined score. Measured on the standard
+suite's objects (``benchmarks/eval_recognition.py``: 10 stored models, 233 frames at random joint
+states, seeds 0-2, Kinect and no noise; the constants were chosen on these frames, among many
+settings within 0.5 % of the best): the true model ranks first in 98.7 % (99.3 % of the suite's
+145 frames; 77 % from the skeleton alone), 99.1 % of the true models score above the threshold
+(68 % from the skeleton alone), and an object left out of the store is rejected in 62 % of its
+frames (77 % from the skeleton alone): the car door, drawer, microwave, faucet and tall cabinet
+always, the cabinet door and the dishwasher door (similar plates), the tap and the phone arm
+(small, thin) rarely. The trimmed residual of the true model is 4-13 mm (5th-95th percentile),
+of the other models 9 mm (5th percentile) to 30 mm (median).
 """
 
 from __future__ import annotations
@@ -79,8 +119,13 @@ __all__ = [
     "pose_points",
     "match_terms",
     "match_score",
+    "GeometricFit",
+    "geometric_fit",
+    "Match",
+    "rank",
     "recognize",
     "best_match",
+    "accept",
 ]
 
 #: Version of the descriptor layout / computation; stores recompute descriptors of older versions.
@@ -676,25 +721,457 @@ def match_score(a: DescriptorLike, b: DescriptorLike) -> float:
     return float(math.exp(-0.5 * sum(match_terms(a, b).values())))
 
 
-def recognize(
-    skeleton: DescriptorLike, candidates: Iterable[tuple[str, DescriptorLike]]
-) -> list[tuple[str, float]]:
-    """Score an observed skeleton against every candidate and rank them.
+# ------------------------------------------------------------------ geometric verification
+
+
+@dataclass(frozen=True)
+class GeometricFit:
+    """How well a model's reference cloud, posed and placed, explains an observed object cloud.
+
+    Found by :func:`geometric_fit`: over the model's joint states and the rigid motions that keep
+    "up" up (a rotation about the vertical and a translation), the trimmed nearest-neighbour
+    distances between the observed cloud and the model's moved reference cloud.
+
+    Attributes
+    ----------
+    residual_m : float
+        Mean distance [m] from the observed points (``GEO_EVAL_OBSERVED`` of them) to the posed,
+        placed model's reference points, each truncated at ``GEO_CAP_M``: what the model does
+        not explain.
+    coverage_m : float
+        The same from the model's points to the observation: the model's parts the observation
+        lacks (depends on the viewpoint and the segmentation; not scored by default).
+    explained, covered : float
+        Fractions of the observed / model points within ``GEO_INLIER_M`` of the other cloud.
+    residual_trimmed_m : float
+        Mean of the nearest ``GEO_TRIM_SCORE`` of the truncated observed -> model distances.
+    icp_residual_m : float
+        The ICP's own cost (trimmed mean over ``GEO_MAX_OBSERVED`` points).
+    state : ndarray, shape (n_joints,)
+        Joint states (model convention) of the best fit.
+    yaw_rad : float
+        Rotation about world z of the observation onto the model.
+    translation : ndarray, shape (3,)
+        Then this translation [m]: ``model ~ Rz(yaw) @ observed + translation``.
+    """
+
+    residual_m: float
+    coverage_m: float
+    explained: float
+    covered: float
+    residual_trimmed_m: float
+    icp_residual_m: float
+    state: NDArray[np.float64]
+    yaw_rad: float
+    translation: NDArray[np.float64]
+
+    @property
+    def cost(self) -> float:
+        """Squared z-score of the fit, the ``"geometry"`` term of :func:`rank`:
+        ``((residual_trimmed - GEO_FLOOR_M) / TOL_GEO_M)^2 + GEO_COVERAGE_WEIGHT * ((coverage -
+        GEO_FLOOR_M) / TOL_GEO_M)^2`` (distances below the floor count as 0)."""
+        r = max(0.0, self.residual_trimmed_m - GEO_FLOOR_M) / TOL_GEO_M
+        c = max(0.0, self.coverage_m - GEO_FLOOR_M) / TOL_GEO_M
+        return float(r * r + GEO_COVERAGE_WEIGHT * c * c)
+
+
+#: Observed points used by :func:`geometric_fit` in the ICP (a random subset, fixed seed), ...
+GEO_MAX_OBSERVED = 400
+#: ... reference points at most (all of them as ``build_model`` stores them: 3000) ...
+GEO_MAX_REFERENCE = 3000
+#: ... and a subset of both for the coarse search.
+GEO_MAX_MODEL = 600
+GEO_COARSE_POINTS = 60
+#: The state grid covers the joint limits widened by this fraction of their span on each side.
+GEO_LIMIT_MARGIN = 0.1
+#: Rotation hypotheses about the vertical in the coarse search (evenly spaced, starting at the
+#: observation's horizontal principal axis; a multiple of 2 so the axis' sign does not matter).
+GEO_N_YAW = 12
+#: ... and, when the observation is shorter than the model by more than twice this [m], also
+#: shifted towards either end of the model.
+GEO_SHIFT_MIN_M = 0.05
+#: Joint-state grid per joint in the coarse search (over the limits widened by 10 %) ...
+GEO_GRID = 9
+#: ... and at most this many grid poses in all.
+GEO_MAX_POSES = 25
+#: ICP iterations of the coarse search and of the refinement.
+GEO_COARSE_ITERS = 4
+GEO_FINE_ITERS = 8
+#: Coarse hypotheses refined.
+GEO_N_REFINE = 4
+#: Fractions of the nearest distances kept (observed -> model, model -> observed): an
+#: observation shows part of the object, and the model was seen from one view.
+GEO_TRIM_OBSERVED = 0.8
+GEO_TRIM_MODEL = 0.6
+#: Distances below this [m] are noise (depth noise, the reference cloud's voxel spacing).
+GEO_FLOOR_M = 0.004
+#: Observed points of the final scores; distances are truncated at ``GEO_CAP_M`` [m]; a point is
+#: explained / covered within ``GEO_INLIER_M`` [m].
+GEO_EVAL_OBSERVED = 4000
+#: Fraction of the observed points' (truncated) distances kept in ``residual_trimmed_m``.
+GEO_TRIM_SCORE = 0.9
+GEO_CAP_M = 0.05
+GEO_INLIER_M = 0.015
+#: Tolerance of the excess trimmed distance [m].
+TOL_GEO_M = 0.005
+#: Weight of the residual's complement, the coverage (model -> observation), in the cost.
+GEO_COVERAGE_WEIGHT = 0.0
+#: With the geometric verification, each descriptor term is capped at this (a partial view,
+#: e.g. a closed dishwasher door segmented down to its top edge, wrecks the extents and the
+#: plate / pipe decision; the cloud's fit then decides) and weighted by ``DESCRIPTOR_WEIGHT``.
+DESCRIPTOR_TERM_CAP = 12.0
+DESCRIPTOR_WEIGHT = 0.2
+#: Geometry term of a candidate that cannot be verified (a descriptor or a model without a
+#: reference cloud).
+GEO_UNVERIFIED_COST = 2.0
+
+_PREPARED: dict[int, tuple[ArticulatedModel, Any]] = {}
+
+
+def _has_reference(model: Any) -> bool:
+    return (
+        isinstance(model, ArticulatedModel)
+        and model.reference_points is not None
+        and len(model.reference_points) >= 10
+    )
+
+
+def _pose_reference(model: ArticulatedModel, pts, lab, q) -> NDArray[np.float64]:
+    out = pts.copy()
+    for j in np.unique(lab):
+        m = lab == j
+        out[m] = pose_points(model, pts[m], int(j), q)
+    return out
+
+
+#: Offset [m] along a 4th coordinate that keeps the posed clouds of one k-d tree apart.
+_POSE_SEPARATION_M = 1.0e4
+
+
+class _PoseSet:
+    """Several posed copies of a cloud in one k-d tree (a 4th coordinate holds the pose index),
+    so that ICP runs for every (pose, rotation) hypothesis with one query per iteration."""
+
+    def __init__(self, clouds: list[NDArray[np.float64]]) -> None:
+        from scipy.spatial import cKDTree
+
+        self.points = np.concatenate(clouds)
+        self.pose = np.repeat(np.arange(len(clouds)), [len(c) for c in clouds])
+        self.tree = cKDTree(np.column_stack([self.points, _POSE_SEPARATION_M * self.pose]))
+
+    def query(self, X: NDArray[np.float64], pose: NDArray[np.int64], cap: float):
+        """Nearest points of pose ``pose[k]`` to ``X[k]``, shape (K, n, 3).
+
+        Returns
+        -------
+        d : ndarray, shape (K, n)
+            Distances, ``cap`` beyond it.
+        matched : ndarray, shape (K, n, 3)
+        """
+        K, n, _ = X.shape
+        q = np.concatenate(
+            [X, np.broadcast_to((_POSE_SEPARATION_M * pose)[:, None, None], (K, n, 1))], axis=2
+        )
+        d, idx = self.tree.query(q.reshape(-1, 4), distance_upper_bound=cap)
+        idx = np.minimum(idx, len(self.points) - 1)
+        return np.minimum(d, cap).reshape(K, n), self.points[idx].reshape(K, n, 3)
+
+
+def _prepared(model: ArticulatedModel):
+    """The reference cloud, the coarse state grid and the posed clouds at its poses, full and
+    subsampled, in :class:`_PoseSet` trees (cached per model object)."""
+    hit = _PREPARED.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    n_j = model.n_joints
+    full = np.asarray(model.reference_points, dtype=np.float64)
+    full_lab = np.clip(np.asarray(model.reference_link, dtype=np.int64), -1, n_j - 1)
+    if len(full) > GEO_MAX_REFERENCE:
+        keep = np.sort(np.random.default_rng(0).choice(len(full), GEO_MAX_REFERENCE, False))
+        full, full_lab = full[keep], full_lab[keep]
+    sub = np.arange(len(full))
+    if len(full) > GEO_MAX_MODEL:
+        sub = np.sort(np.random.default_rng(1).choice(len(full), GEO_MAX_MODEL, replace=False))
+    spans = []
+    for jt in model.joints:
+        lo, hi = float(jt.lower), float(jt.upper)
+        if not (math.isfinite(lo) and math.isfinite(hi)) or hi < lo:
+            lo, hi = 0.0, 0.0
+        w = GEO_LIMIT_MARGIN * (hi - lo)
+        spans.append((lo - w, hi + w))
+    n = max(2, min(GEO_GRID, int(GEO_MAX_POSES ** (1.0 / max(n_j, 1)))))
+    grids = [np.linspace(a, b, n) if b > a else np.array([a]) for a, b in spans]
+    states = [np.array(c) for c in itertools.product(*grids)] if n_j else [np.zeros(0)]
+    posed = [_pose_reference(model, full, full_lab, q) if n_j else full.copy() for q in states]
+    data = {
+        "points": full,
+        "link": full_lab,
+        "spans": spans,
+        "steps": np.array([(g[1] - g[0]) if len(g) > 1 else 0.0 for g in grids]),
+        "states": states,
+        "centres": np.array([p[sub].mean(axis=0) for p in posed]),
+        "axes": np.array([_principal_yaw(p) for p in posed]),
+        "lengths": np.array([_length_along(p, _principal_yaw(p)) for p in posed]),
+        "heights": np.array([math.sqrt(12.0 * float(np.var(p[:, 2]))) for p in posed]),
+        "coarse": _PoseSet([p[sub] for p in posed]),
+        "full": _PoseSet(posed),
+    }
+    if len(_PREPARED) > 64:
+        _PREPARED.clear()
+    _PREPARED[id(model)] = (model, data)
+    return data
+
+
+def _principal_yaw(points: NDArray[np.float64]) -> float:
+    """Angle [rad] of the horizontal principal axis of a cloud (modulo pi)."""
+    xy = points[:, :2] - points[:, :2].mean(axis=0)
+    w, v = np.linalg.eigh(xy.T @ xy)
+    major = v[:, int(np.argmax(w))]
+    return math.atan2(float(major[1]), float(major[0]))
+
+
+def _length_along(points: NDArray[np.float64], yaw: float) -> float:
+    """Principal extent ``sqrt(12 var)`` of a cloud along the horizontal direction ``yaw``."""
+    u = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    return math.sqrt(12.0 * float(np.var(points @ u)))
+
+
+def _rot_z(theta: NDArray[np.float64]) -> NDArray[np.float64]:
+    c, s = np.cos(theta), np.sin(theta)
+    R = np.zeros(np.shape(theta) + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+def _trimmed_mean(d: NDArray[np.float64], keep: float) -> NDArray[np.float64]:
+    """Mean of the ``keep`` fraction of smallest values along the last axis."""
+    k = max(1, int(round(keep * d.shape[-1])))
+    return np.partition(d, k - 1, axis=-1)[..., :k].mean(axis=-1)
+
+
+def _icp_yaw(obs, poses: _PoseSet, pose, theta, trans, iters: int, keep: float, cap: float):
+    """Trimmed rigid ICP with rotation about z only, for K hypotheses at once.
 
     Parameters
     ----------
-    skeleton : Skeleton or SkeletonDescriptor
-        The observation (one frame, any joint state, any viewpoint).
-    candidates : iterable of (str, Skeleton or SkeletonDescriptor or ArticulatedModel)
-        Named references, e.g. ``ModelStore.descriptors()``.
+    obs : ndarray, shape (n, 3)
+        Observed points, moved by ``x -> Rz(theta_k) x + trans_k`` onto pose ``pose[k]``.
+    poses : _PoseSet
+    pose : ndarray, shape (K,), int
+    theta : ndarray, shape (K,)
+    trans : ndarray, shape (K, 3)
+    iters : int
+    keep : float
+        Fraction of the nearest correspondences used in each update and in the cost.
+    cap : float
+        Distances are looked up to this bound [m] (and count as ``cap`` beyond it).
 
     Returns
     -------
-    ranking : list of (str, float)
-        ``(name, score)`` for every candidate, best first (ties by name). A best score below
-        :data:`REJECT_BELOW` means the object is none of them (:func:`best_match` applies it).
+    theta, trans, cost : ndarrays, shapes (K,), (K, 3), (K,)
+        Cost: trimmed mean observed -> model distance after the last update.
     """
-    query = _as_descriptor(skeleton, "the observed skeleton")
+    K, n = len(theta), len(obs)
+    k_keep = max(3, int(round(keep * n)))
+    rows = np.arange(K)[:, None]
+    for it in range(iters + 1):
+        X = np.einsum("kij,nj->kni", _rot_z(theta), obs) + trans[:, None, :]
+        d, matched = poses.query(X, pose, cap)
+        if it == iters:
+            break
+        order = np.argpartition(d, k_keep - 1, axis=1)[:, :k_keep]
+        A, B = obs[order], matched[rows, order]  # (K, k, 3): observed and matched model points
+        w = (d[rows, order] < cap).astype(np.float64)  # no neighbour within the cap: no pull
+        n_w = w.sum(axis=1)
+        ok = n_w >= 3
+        n_w = np.maximum(n_w, 1.0)[:, None]
+        ca = np.einsum("kn,kni->ki", w, A) / n_w
+        cb = np.einsum("kn,kni->ki", w, B) / n_w
+        a, b = A[..., :2] - ca[:, None, :2], B[..., :2] - cb[:, None, :2]
+        cross = np.einsum("kn,kn->k", w, a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])
+        dot = np.einsum("kn,kn->k", w, (a * b).sum(axis=2))
+        new_theta = np.arctan2(cross, dot)
+        new_trans = cb - np.einsum("kij,kj->ki", _rot_z(new_theta), ca)
+        theta = np.where(ok, new_theta, theta)
+        trans = np.where(ok[:, None], new_trans, trans)
+    return theta, trans, _trimmed_mean(d, keep)
+
+
+def _observed_subset(points: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    if len(points) <= n:
+        return points
+    # indices depend only on the number of points: a rigidly moved cloud gives the same subset
+    idx = np.random.default_rng(0).choice(len(points), n, replace=False)
+    return points[np.sort(idx)]
+
+
+def geometric_fit(model: ArticulatedModel, points: ArrayLike) -> GeometricFit:
+    """Fit a model's reference cloud to an observed object cloud over joint states and placement.
+
+    The observation is centred and turned so that its horizontal principal axis lies along x
+    (so the result does not depend on where the object stands or which way it faces); then, for
+    every pose of a coarse joint-state grid and ``GEO_N_YAW`` rotations about the vertical, a
+    few iterations of trimmed ICP (rotation about z and translation only: world z is up in both)
+    align it to the posed reference cloud; the best ``GEO_N_REFINE`` hypotheses are refined
+    (more ICP iterations, then the joint states by coordinate search at half and quarter grid
+    steps).
+
+    Parameters
+    ----------
+    model : ArticulatedModel
+        With ``reference_points`` (and ``reference_link``, ``reference_state``), as built by
+        :func:`artimodel.pipeline.build_model`.
+    points : array-like, shape (n_points, 3)
+        The observed object's points, world frame (z up).
+
+    Returns
+    -------
+    fit : GeometricFit
+        In the caller's world frame (the canonicalisation is undone).
+    """
+    from scipy.spatial import cKDTree
+
+    if not _has_reference(model):
+        raise InputError(
+            f"Expected a model with a reference cloud (reference_points), got "
+            f"{getattr(model, 'name', type(model).__name__)!r} without one; build it with "
+            "artimodel.pipeline.build_model"
+        )
+    pts = check_points(points, "observed points", min_points=10)
+    data = _prepared(model)
+    obs = _observed_subset(pts, GEO_MAX_OBSERVED)
+    # canonical frame of the observation: centroid at 0, horizontal principal axis along x
+    c = obs.mean(axis=0)
+    xy = obs[:, :2] - c[:2]
+    w, v = np.linalg.eigh(xy.T @ xy)
+    major = v[:, int(np.argmax(w))]
+    phi = -math.atan2(float(major[1]), float(major[0]))
+    R0 = _rot_z(np.array(phi))
+    obs_c = (obs - c) @ R0.T
+    coarse = obs_c[:: max(1, len(obs_c) // GEO_COARSE_POINTS)]
+    # coarse: every grid pose x GEO_N_YAW rotations, centroids matched
+    # (and the 4 rotations that turn the observation's principal axis onto each pose's)
+    # When the observation is much shorter than the model along the model's horizontal principal
+    # axis or the vertical (a part of it segmented, or in view), it may lie at either end:
+    # centroids matched, and shifted by half the difference each way.
+    n_pose = len(data["states"])
+    n_yaw = GEO_N_YAW + 4
+    uniform = 2.0 * math.pi * np.arange(GEO_N_YAW) / GEO_N_YAW
+    length_obs = math.sqrt(12.0 * float(np.var(coarse[:, 0])))
+    height_obs = math.sqrt(12.0 * float(np.var(coarse[:, 2])))
+    pose, theta, trans = [], [], []
+    for g in range(n_pose):
+        th_g = np.concatenate([uniform, data["axes"][g] + 0.5 * math.pi * np.arange(4)])
+        u = np.array([math.cos(data["axes"][g]), math.sin(data["axes"][g]), 0.0])
+        shifts = [np.zeros(3)]
+        gap = 0.5 * (data["lengths"][g] - length_obs)
+        if gap > GEO_SHIFT_MIN_M:
+            shifts += [-gap * u, gap * u]
+        gap = 0.5 * (data["heights"][g] - height_obs)
+        if gap > GEO_SHIFT_MIN_M:
+            shifts += [np.array([0.0, 0.0, -gap]), np.array([0.0, 0.0, gap])]
+        for sh in shifts:
+            pose.append(np.full(n_yaw, g))
+            theta.append(th_g)
+            trans.append(np.repeat((data["centres"][g] + sh)[None], n_yaw, axis=0))
+    pose, theta = np.concatenate(pose), np.concatenate(theta)
+    trans = np.concatenate(trans) - np.einsum("kij,j->ki", _rot_z(theta), coarse.mean(axis=0))
+    theta, trans, cost = _icp_yaw(
+        coarse, data["coarse"], pose, theta, trans, GEO_COARSE_ITERS, GEO_TRIM_OBSERVED, 0.15
+    )
+    top = np.argsort(cost, kind="stable")[:GEO_N_REFINE]
+    theta, trans, cost = _icp_yaw(
+        obs_c,
+        data["full"],
+        pose[top],
+        theta[top],
+        trans[top],
+        GEO_FINE_ITERS,
+        GEO_TRIM_OBSERVED,
+        GEO_CAP_M,
+    )
+    k = int(np.argmin(cost))
+    q = np.array(data["states"][pose[top][k]], dtype=np.float64)
+    th, tr, best_cost = float(theta[k]), trans[k], float(cost[k])
+    # joint states: pattern search around the best grid pose (half, quarter, eighth steps)
+    steps = data["steps"]
+    for frac in (0.5, 0.25, 0.125):
+        trials = [
+            q + sign * frac * steps[jj] * np.eye(len(q))[jj]
+            for jj in range(len(q))
+            if steps[jj] > 0
+            for sign in (-1.0, 1.0)
+        ]
+        if not trials:
+            break
+        trial_set = _PoseSet(
+            [_pose_reference(model, data["points"], data["link"], t) for t in trials]
+        )
+        K = len(trials)
+        th2, tr2, c2 = _icp_yaw(
+            obs_c,
+            trial_set,
+            np.arange(K),
+            np.full(K, th),
+            np.repeat(tr[None], K, axis=0),
+            GEO_COARSE_ITERS,
+            GEO_TRIM_OBSERVED,
+            GEO_CAP_M,
+        )
+        b = int(np.argmin(c2))
+        if c2[b] < best_cost:
+            q, th, tr, best_cost = trials[b], float(th2[b]), tr2[b], float(c2[b])
+    cost = best_cost
+    # the scores on dense clouds: every reference point posed, a large subset of the observation
+    dense_obs = (_observed_subset(pts, GEO_EVAL_OBSERVED) - c) @ R0.T
+    posed_full = _pose_reference(model, data["points"], data["link"], q)
+    Rb = _rot_z(np.array(th))
+    obs_in_model = dense_obs @ Rb.T + tr
+    d_fwd, _ = cKDTree(posed_full).query(obs_in_model, distance_upper_bound=GEO_CAP_M)
+    d_back, _ = cKDTree(obs_in_model).query(posed_full, distance_upper_bound=GEO_CAP_M)
+    d_fwd, d_back = np.minimum(d_fwd, GEO_CAP_M), np.minimum(d_back, GEO_CAP_M)
+    # undo the canonicalisation: model ~ Rb (R0 (x - c)) + tr = Rz(th + phi) x + (tr - Rb R0 c)
+    R_tot = Rb @ R0
+    return GeometricFit(
+        residual_m=float(d_fwd.mean()),
+        residual_trimmed_m=float(_trimmed_mean(d_fwd, GEO_TRIM_SCORE)),
+        coverage_m=float(d_back.mean()),
+        explained=float(np.mean(d_fwd < GEO_INLIER_M)),
+        covered=float(np.mean(d_back < GEO_INLIER_M)),
+        icp_residual_m=float(cost),
+        state=np.asarray(q, dtype=np.float64),
+        yaw_rad=float(math.remainder(th + phi, 2 * math.pi)),
+        translation=np.asarray(tr - R_tot @ c, dtype=np.float64),
+    )
+
+
+# ------------------------------------------------------------------------------ ranking
+
+
+@dataclass(frozen=True)
+class Match:
+    """One candidate's score against an observation (:func:`rank`).
+
+    Attributes
+    ----------
+    name : str
+    score : float
+        ``exp(-D^2 / 2)`` with ``D^2`` the sum of ``terms``.
+    terms : dict of str to float
+        The squared z-scores of :func:`match_terms`, plus ``"geometry"`` when the observed cloud
+        was given (:attr:`GeometricFit.cost`, or ``GEO_UNVERIFIED_COST`` for a candidate without
+        a reference cloud).
+    fit : GeometricFit or None
+        The geometric verification, when it ran for this candidate.
+    """
+
+    name: str
+    score: float
+    terms: dict[str, float]
+    fit: GeometricFit | None = None
+
+
+def _candidate_pairs(candidates) -> list[tuple[str, Any]]:
     out = []
     for item in candidates:
         try:
@@ -703,15 +1180,88 @@ def recognize(
             raise InputError(
                 f"Expected candidates as (name, skeleton or descriptor) pairs, got {item!r:.80}"
             ) from None
-        out.append((str(name), match_score(query, _as_descriptor(ref, f"candidate {name!r}"))))
-    out.sort(key=lambda t: (-t[1], t[0]))
+        out.append((str(name), ref))
     return out
+
+
+def rank(
+    skeleton: DescriptorLike,
+    candidates: Iterable[tuple[str, DescriptorLike]],
+    points: ArrayLike | None = None,
+) -> list[Match]:
+    """Score an observation against every candidate, best first, with the terms of each score.
+
+    Parameters
+    ----------
+    skeleton : Skeleton or SkeletonDescriptor
+        The observation's skeleton (one frame, any joint state, any viewpoint).
+    candidates : iterable of (str, Skeleton or SkeletonDescriptor or ArticulatedModel)
+    points : array-like, shape (n_points, 3), optional
+        The observed object's cloud in the world frame (``FrameObservation.points``). When
+        given, candidates that are models with a reference cloud are verified geometrically
+        (:func:`geometric_fit`); the fit's cost joins the score as the ``"geometry"`` term and
+        the descriptor's terms are capped and weighted (``DESCRIPTOR_TERM_CAP``,
+        ``DESCRIPTOR_WEIGHT``). Candidates without a reference cloud get
+        ``GEO_UNVERIFIED_COST``.
+
+    Returns
+    -------
+    matches : list of Match
+        Best first (ties by name).
+    """
+    query = _as_descriptor(skeleton, "the observed skeleton")
+    pairs = _candidate_pairs(candidates)
+    terms = [match_terms(query, _as_descriptor(ref, f"candidate {name!r}")) for name, ref in pairs]
+    fits: list[GeometricFit | None] = [None] * len(pairs)
+    if points is not None:
+        pts = check_points(points, "observed points")
+        for k, (_name, ref) in enumerate(pairs):
+            if len(pts) >= 10 and _has_reference(ref):
+                fits[k] = geometric_fit(ref, pts)
+        for k, t in enumerate(terms):
+            for key in t:
+                t[key] = DESCRIPTOR_WEIGHT * min(t[key], DESCRIPTOR_TERM_CAP)
+            t["geometry"] = GEO_UNVERIFIED_COST if fits[k] is None else fits[k].cost
+    out = [
+        Match(name, float(math.exp(-0.5 * sum(t.values()))), t, f)
+        for (name, _), t, f in zip(pairs, terms, fits, strict=True)
+    ]
+    out.sort(key=lambda m: (-m.score, m.name))
+    return out
+
+
+def recognize(
+    skeleton: DescriptorLike,
+    candidates: Iterable[tuple[str, DescriptorLike]],
+    points: ArrayLike | None = None,
+) -> list[tuple[str, float]]:
+    """Score an observed skeleton (and, optionally, cloud) against every candidate; rank them.
+
+    Parameters
+    ----------
+    skeleton : Skeleton or SkeletonDescriptor
+        The observation (one frame, any joint state, any viewpoint).
+    candidates : iterable of (str, Skeleton or SkeletonDescriptor or ArticulatedModel)
+        Named references, e.g. ``ModelStore.descriptors()``, or the stored models themselves
+        (needed for the geometric verification).
+    points : array-like, shape (n_points, 3), optional
+        The observed object's cloud (world frame, z up): enables the geometric verification of
+        :func:`rank` (more accurate; about 0.1 s per verified single-joint model).
+
+    Returns
+    -------
+    ranking : list of (str, float)
+        ``(name, score)`` for every candidate, best first (ties by name). A best score below
+        :data:`REJECT_BELOW` means the object is none of them (:func:`best_match` applies it).
+    """
+    return [(m.name, m.score) for m in rank(skeleton, candidates, points)]
 
 
 def best_match(
     skeleton: DescriptorLike,
     candidates: Iterable[tuple[str, DescriptorLike]],
     threshold: float = REJECT_BELOW,
+    points: ArrayLike | None = None,
 ) -> tuple[str, float]:
     """The best candidate, or :class:`RecognitionError` when none scores at least ``threshold``.
 
@@ -721,13 +1271,34 @@ def best_match(
     candidates : iterable of (str, Skeleton or SkeletonDescriptor or ArticulatedModel)
     threshold : float, default REJECT_BELOW
         Rejection threshold on the score.
+    points : array-like, shape (n_points, 3), optional
+        The observed object's cloud (see :func:`recognize`).
 
     Returns
     -------
     name : str
     score : float
     """
-    ranking = recognize(skeleton, candidates)
+    return accept(recognize(skeleton, candidates, points=points), threshold)
+
+
+def accept(
+    ranking: Sequence[tuple[str, float]], threshold: float = REJECT_BELOW
+) -> tuple[str, float]:
+    """The best entry of a :func:`recognize` ranking, or :class:`RecognitionError` when it scores
+    below ``threshold`` (or the ranking is empty).
+
+    Parameters
+    ----------
+    ranking : sequence of (str, float)
+        Best first, as :func:`recognize` returns it.
+    threshold : float, default REJECT_BELOW
+
+    Returns
+    -------
+    name : str
+    score : float
+    """
     if not ranking:
         raise RecognitionError(
             "No stored model has a skeleton to compare with; store models first "

@@ -198,16 +198,33 @@ def observe(obj, state, rng, placement=None, node_noise=0.015, point_noise=0.004
     minus an occluded ball (15 % of the object's size), with ``point_noise`` [m] noise; node
     positions get ``node_noise`` [m] noise.
     """
+    return observe_cloud(obj, state, rng, placement, node_noise, point_noise, n_points)[0]
+
+
+def observe_cloud(
+    obj,
+    state,
+    rng,
+    placement=None,
+    node_noise=0.015,
+    point_noise=0.004,
+    n_points=4000,
+    view=None,
+):
+    """:func:`observe`, returning also the observed cloud, shape (n, 3), and the joint moving
+    each of its points, shape (n,) (-1: static). ``view``: the camera's azimuth [rad] in the
+    object's frame (default random)."""
     state = np.asarray(state, float)
     areas = np.array([2 * (a * b + b * c + a * c) for (a, b, c), _, _ in obj.boxes])
     counts = np.maximum(20, (n_points * areas / areas.sum()).astype(int))
-    pts_all, nrm_all = [], []
+    pts_all, nrm_all, lab_all = [], [], []
     for (size, centre, joint), n in zip(obj.boxes, counts, strict=True):
         p0, n0 = _box_surface(size, centre, n, rng)
         p = _pose(obj.joints, p0, joint, state)
         nrm_all.append(_pose(obj.joints, p0 + n0, joint, state) - p)
         pts_all.append(p)
-    pts, nrm = np.concatenate(pts_all), np.concatenate(nrm_all)
+        lab_all.append(np.full(len(p), joint))
+    pts, nrm, lab = np.concatenate(pts_all), np.concatenate(nrm_all), np.concatenate(lab_all)
     nodes = np.array(
         [
             _pose(obj.joints, obj.nodes[i : i + 1], obj.node_joint[i], state)[0]
@@ -219,16 +236,20 @@ def observe(obj, state, rng, placement=None, node_noise=0.015, point_noise=0.004
     centre = pts.mean(axis=0)
     d = rng.normal(size=3)
     d[2] = abs(d[2]) + 0.3
+    if view is not None:
+        d = R @ np.array([math.cos(view), math.sin(view), 0.5])
     cam = centre + 2.5 * d / np.linalg.norm(d)
-    pts = pts[np.einsum("ij,ij->i", nrm, cam - pts) > 0]
+    seen = np.einsum("ij,ij->i", nrm, cam - pts) > 0
+    pts, lab = pts[seen], lab[seen]
     size = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
     c = pts[rng.integers(len(pts))]
-    pts = pts[np.linalg.norm(pts - c, axis=1) > 0.15 * size]
+    keep = np.linalg.norm(pts - c, axis=1) > 0.15 * size
+    pts, lab = pts[keep], lab[keep]
     pts = pts + rng.normal(scale=point_noise, size=pts.shape)
     nodes = nodes + rng.normal(scale=node_noise, size=nodes.shape)
     edges = np.array(obj.edges, dtype=np.int64)
     lines = np.stack([nodes[edges[:, 0]], nodes[edges[:, 1]]], axis=1)
-    return Skeleton(
+    skel = Skeleton(
         nodes=nodes,
         node_kinds=list(obj.node_kinds),
         edges=edges,
@@ -236,6 +257,7 @@ def observe(obj, state, rng, placement=None, node_noise=0.015, point_noise=0.004
         plane_like=obj.plane_like,
         extent=principal_extents(pts),
     )
+    return skel, pts, lab
 
 
 def make_model(obj, state, rng):
@@ -613,3 +635,250 @@ def test_skeleton_without_lines_scores_without_crashing():
     )
     ranking = recognize(empty, [("door", door), ("same", empty)])
     assert ranking[0][0] == "same"
+
+
+# ------------------------------------------------------------- geometric verification (points)
+
+
+def surface_cloud(obj, state, rng, placement, n_points=3000, noise=0.003):
+    """Points on every face of ``obj`` at ``state`` (a model seen from all around), shape (n, 3),
+    and the joint moving each, shape (n,)."""
+    areas = np.array([2 * (a * b + b * c + a * c) for (a, b, c), _, _ in obj.boxes])
+    counts = np.maximum(20, (n_points * areas / areas.sum()).astype(int))
+    pts, lab = [], []
+    for (size, centre, joint), n in zip(obj.boxes, counts, strict=True):
+        p0, _ = _box_surface(size, centre, n, rng)
+        pts.append(_pose(obj.joints, p0, joint, state))
+        lab.append(np.full(n, joint))
+    R, t = placement
+    pts = np.concatenate(pts) @ R.T + t
+    return pts + rng.normal(scale=noise, size=pts.shape), np.concatenate(lab)
+
+
+#: Azimuth [rad] of each object's front (where a robot operating it stands), object frame.
+FRONT = {
+    "car_door": _rad(90),
+    "cabinet_door": _rad(90),
+    "dishwasher": _rad(90),
+    "drawer": 0.0,
+    "tap": _rad(90),
+    "phone_arm": _rad(90),
+    "faucet": _rad(90),
+    "microwave": _rad(90),
+}
+
+
+FRONT_SPREAD = _rad(25)
+
+
+def front_view(name, rng, spread=FRONT_SPREAD):
+    """A camera azimuth within ``spread`` of the object's front."""
+    return FRONT[name] + rng.uniform(-spread, spread)
+
+
+def make_ref_model(obj, state, rng, placement=None, max_points=3000):
+    """A stored model with a reference cloud as ``build_model`` makes one: the skeleton and the
+    cloud of one view from the front at ``state`` (each point labelled by the joint moving it),
+    joints in the world."""
+    R, t = placement if placement is not None else random_placement(rng)
+    skel, pts, lab = observe_cloud(
+        obj, state, rng, placement=(R, t), n_points=8000, view=FRONT[obj.name]
+    )
+    if len(pts) > max_points:
+        keep = np.sort(rng.choice(len(pts), max_points, replace=False))
+        pts, lab = pts[keep], lab[keep]
+    joints = [
+        Joint(j.type, R @ j.axis, R @ j.origin + t, j.lower, j.upper, parent=j.parent)
+        for j in obj.joints
+    ]
+    return ArticulatedModel(
+        name=obj.name,
+        skeleton=skel,
+        joints=joints,
+        reference_state=np.asarray(state, float),
+        reference_points=pts,
+        reference_link=lab,
+    )
+
+
+def _more_objects():
+    """Shapes like the PartNet-Mobility ones that the skeleton alone confuses: a faucet (a long
+    deck with a lever on a spout, ~0.9 x 0.3 m) and a microwave (a box with a door)."""
+    return {
+        "faucet": SynthObject(
+            "faucet",
+            [Joint("revolute", [0, 0, 1], [0, 0, 0], 0.0, _rad(75))],
+            [
+                ((0.28, 0.10, 0.05), (0.12, 0, 0.05), 0),
+                ((0.88, 0.30, 0.04), (0, 0, -0.10), -1),
+                ((0.06, 0.06, 0.10), (0, 0, -0.03), -1),
+            ],
+            np.array([[-0.40, 0, -0.10], [0.40, 0, -0.10]]),
+            [-1, -1],
+            ["root", "root"],
+            [(0, 1)],
+            True,
+        ),
+        "microwave": SynthObject(
+            "microwave",
+            [Joint("revolute", [0, 0, 1], [0, 0, 0], 0.0, _rad(82))],
+            [
+                ((0.50, 0.02, 0.30), (0.25, 0.01, 0.15), 0),
+                ((0.02, 0.04, 0.20), (0.46, 0.04, 0.15), 0),
+                ((0.80, 0.58, 0.30), (0.40, -0.29, 0.15), -1),
+            ],
+            np.array([[0.25, 0, 0.03], [0.25, 0, 0.27]]),
+            [0, 0],
+            ["root", "root"],
+            [(0, 1)],
+            True,
+        ),
+    }
+
+
+ALL_OBJECTS = {**OBJECTS, **_more_objects()}
+
+
+@pytest.fixture(scope="module")
+def ref_models():
+    """One stored model with a reference cloud per object (8), each at its own placement."""
+    rng = np.random.default_rng(200)
+    return [(n, make_ref_model(o, mid_state(o), rng)) for n, o in ALL_OBJECTS.items()]
+
+
+def test_geometric_fit_finds_placement_and_state(ref_models):
+    from artimodel.recognition import geometric_fit, pose_points
+
+    rng = np.random.default_rng(10)
+    models = dict(ref_models)
+    for name in ("tap", "phone_arm", "microwave"):
+        obj, model = ALL_OBJECTS[name], models[name]
+        for _ in range(2):
+            state = random_state(obj, rng)
+            skel, pts, lab = observe_cloud(obj, state, rng, view=front_view(name, rng))
+            fit = geometric_fit(model, pts)
+            # the aligned observation lies on the model's reference cloud posed at fit.state
+            c, s = math.cos(fit.yaw_rad), math.sin(fit.yaw_rad)
+            Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+            aligned = pts @ Rz.T + fit.translation
+            posed = np.vstack(
+                [
+                    pose_points(
+                        model, model.reference_points[model.reference_link == j], j, fit.state
+                    )
+                    for j in np.unique(model.reference_link)
+                ]
+            )
+            from scipy.spatial import cKDTree
+
+            d, _ = cKDTree(posed).query(aligned)
+            # the reference is one view from the front, this view is up to 25 degrees off it:
+            # some faces seen now were not then (a wrong placement leaves most points > 5 cm off)
+            assert np.median(d) < 0.015, (name, np.median(d))
+            assert fit.residual_trimmed_m < 0.02 and fit.residual_m < 0.025, (name, fit)
+            # the state between large links is observable: the arm's elbow, the door against
+            # the box (not the tap's: its 16 cm lever is a few per cent of the points)
+            if name != "tap":
+                k = 1 if name == "phone_arm" else 0
+                assert abs(fit.state[k] - state[k]) < _rad(12), (name, fit.state, state)
+
+
+def _moved(skel, pts, R, t):
+    return (
+        Skeleton(
+            nodes=skel.nodes @ R.T + t,
+            node_kinds=list(skel.node_kinds),
+            edges=skel.edges,
+            lines=skel.lines @ R.T + t,
+            plane_like=skel.plane_like,
+            extent=skel.extent,
+        ),
+        pts @ R.T + t,
+    )
+
+
+def test_ranking_with_points_is_invariant_to_rigid_motion(ref_models):
+    """Rotating the whole observation (cloud and skeleton) about the vertical and shifting it
+    changes neither the ranking nor the scores."""
+    from artimodel.recognition import rank
+
+    rng = np.random.default_rng(11)
+    cands = [(n, m) for n, m in ref_models if n in ("cabinet_door", "dishwasher", "faucet", "tap")]
+    for name in ("dishwasher", "faucet"):
+        obj = ALL_OBJECTS[name]
+        skel, pts, _ = observe_cloud(obj, random_state(obj, rng), rng, view=front_view(name, rng))
+        base = rank(skel, cands, points=pts)
+        R = rotation_about_axis([0, 0, 1], rng.uniform(0, 2 * np.pi))
+        t = rng.uniform([-3, -3, -1], [3, 3, 1])
+        skel2, pts2 = _moved(skel, pts, R, t)
+        moved = rank(skel2, cands, points=pts2)
+        assert [m.name for m in moved] == [m.name for m in base]
+        np.testing.assert_allclose(
+            [m.score for m in moved], [m.score for m in base], rtol=1e-6, atol=1e-12
+        )
+        for a, b in zip(moved, base, strict=True):  # the fit moves with the observation
+            assert a.fit.residual_m == pytest.approx(b.fit.residual_m, rel=1e-6, abs=1e-9)
+            np.testing.assert_allclose(a.fit.state, b.fit.state, atol=1e-6)
+        assert base[0].name == name, (name, [(m.name, round(m.score, 3)) for m in base])
+
+
+@pytest.mark.parametrize(
+    "pair",
+    [("cabinet_door", "dishwasher"), ("faucet", "tap"), ("microwave", "cabinet_door")],
+    ids=lambda p: "-".join(p),
+)
+def test_points_separate_the_confusable_objects(ref_models, pair):
+    """The skeleton alone confuses these (similar plates; a long deck with a lever and a tap; a
+    box's door and a cabinet door); the reference clouds tell them apart, whatever the joint
+    state and the placement."""
+    rng = np.random.default_rng(12)
+    others = ("drawer", "car_door") if "drawer" not in pair else ("tap", "car_door")
+    cands = [(n, m) for n, m in ref_models if n in pair or n in others]
+    hits = accepted = total = 0
+    for name in pair:
+        obj = ALL_OBJECTS[name]
+        for _ in range(3):
+            skel, pts, _ = observe_cloud(
+                obj, random_state(obj, rng), rng, view=front_view(name, rng)
+            )
+            ranking = recognize(skel, cands, points=pts)
+            hits += ranking[0][0] == name
+            accepted += dict(ranking)[name] >= REJECT_BELOW
+            total += 1
+    assert hits == total, (pair, hits, total)
+    # the box's side faces that a view 25 degrees off the model's shows are not in its reference
+    # cloud: one of the microwave's views may score below the rejection threshold
+    assert accepted >= total - 1, (pair, accepted, total)
+
+
+def test_points_reject_an_object_not_in_the_store(ref_models):
+    rng = np.random.default_rng(13)
+    for name, others in (
+        ("car_door", ("cabinet_door", "drawer", "faucet")),
+        ("phone_arm", ("tap", "faucet", "drawer")),
+    ):
+        cands = [(n, m) for n, m in ref_models if n in others]
+        obj = ALL_OBJECTS[name]
+        for _ in range(2):
+            skel, pts, _ = observe_cloud(
+                obj, random_state(obj, rng), rng, view=front_view(name, rng)
+            )
+            with pytest.raises(RecognitionError, match="matches no stored model"):
+                best_match(skel, cands, points=pts)
+
+
+def test_points_with_candidates_that_have_no_reference_cloud(ref_models):
+    """Descriptors (no cloud) are still ranked, at a fixed geometry cost; bad clouds say why."""
+    from artimodel.recognition import GEO_UNVERIFIED_COST, rank
+
+    rng = np.random.default_rng(14)
+    models = dict(ref_models)
+    skel, pts, _ = observe_cloud(OBJECTS["drawer"], [0.2], rng, view=front_view("drawer", rng))
+    cands = [("drawer", models["drawer"]), ("tap_descriptor", models["tap"].skeleton)]
+    ranking = rank(skel, cands, points=pts)
+    assert [m.name for m in ranking] == ["drawer", "tap_descriptor"]
+    tap = ranking[1]
+    assert tap.fit is None and tap.terms["geometry"] == GEO_UNVERIFIED_COST
+    assert ranking[0].fit is not None and ranking[0].fit.residual_trimmed_m < 0.02
+    with pytest.raises(InputError, match="observed points"):
+        rank(skel, cands, points=np.zeros((5, 2)))

@@ -17,8 +17,10 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
         NAME,
         parents=parents,
         help="recognise the object in a depth frame and estimate its state",
-        description="Depth frame -> skeleton -> descriptor scored against every stored model -> "
-        "the best model's joint state from the frame (1-D/n-D fit of its reference cloud).",
+        description="Depth frame -> skeleton and object cloud -> skeleton descriptor and the "
+        "fit of each stored model's reference cloud (any placement about the vertical, any joint "
+        "state) scored against every stored model -> the best model's joint state from the frame "
+        "(1-D/n-D fit of its reference cloud).",
     )
     add_frame_arguments(p)
     p.add_argument(
@@ -36,17 +38,17 @@ def recognize_frame(store, points, robot=None, view_point=None) -> dict:
         name, score, ranking [(name, score)...], state (list), unit(s), degrees for revolute.
     """
     from ..pipeline import estimate_state, observe
-    from ..recognition import best_match, recognize
+    from ..recognition import accept, recognize
 
     obs = observe(points, robot, view_point=view_point)
     if obs.skeleton is None:
         from ..errors import RecognitionError
 
         raise RecognitionError(f"No skeleton in the frame, nothing to recognise: {obs.error}")
-    candidates = store.descriptors()
-    ranking = recognize(obs.skeleton, candidates)
-    name, score = best_match(obs.skeleton, candidates)
-    model = store.get(name)
+    candidates = [(n, store.get(n)) for n, _ in store.descriptors()]
+    ranking = recognize(obs.skeleton, candidates, points=obs.points)
+    name, score = accept(ranking)
+    model = dict(candidates)[name]
     state = estimate_state(model, obs.points) if model.reference_points is not None else None
     return {
         "name": name,
