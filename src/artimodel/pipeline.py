@@ -325,7 +325,20 @@ def build_model(
                 rinfo = None
                 rep.notes.append(f"trace joints not refined on the object clouds: {exc}")
             rep.timings["refine"] = time.perf_counter() - t_ref
-            if rinfo is not None and rinfo.refined:
+            if (
+                rinfo is not None
+                and rinfo.refined
+                and len(rep.trace_joints) > 1
+                and [j.type for j in refined] != [j.type for j in rep.trace_joints]
+            ):
+                # a chain's refinement re-decides each type from screw axes; where it disagrees
+                # with the traces' BIC fit, it was wrong (noise-free phone_arm: 1 of 8 joints)
+                rep.notes.append(
+                    "trace joints not refined on the object clouds: the chain refinement changed "
+                    f"joint types {[j.type.value for j in rep.trace_joints]} -> "
+                    f"{[j.type.value for j in refined]}"
+                )
+            elif rinfo is not None and rinfo.refined:
                 rep.trace_joints = refined
                 rep.trace_analysis.joints = refined
                 rep.trace_analysis.frame_states = refined_states
