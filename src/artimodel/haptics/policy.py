@@ -110,6 +110,12 @@ class PhaseModel:
         self.state_range = _check_range(self.state_range, "phase state_range")
         if self.velocity_range is not None:
             self.velocity_range = _check_range(self.velocity_range, "phase velocity_range")
+        if self.means.ndim != 2 or self.means.shape[1] != self.n_inputs + 3:
+            raise HapticsError(
+                f"Expected means of shape (n_components, {self.n_inputs + 3}) for a mixture over "
+                f"({'state, velocity' if self.n_inputs == 2 else 'state'}, fx, fy, fz), got "
+                f"{self.means.shape}; a velocity-conditioned phase needs its velocity_range"
+            )
         self._gmr: dict[tuple[str, bool], GaussianMixtureRegression] = {}
 
     @property
