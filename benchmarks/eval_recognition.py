@@ -45,55 +45,24 @@ def _case_file(cache: Path, case) -> Path:
 
 def build_case(case, cache: Path, n_frames: int, workdir: Path) -> None:
     """Simulate, model and observe one case as ``evaluation.evaluate_case`` does; pickle it."""
-    from artimodel.episode import observe_sim_frame
     from artimodel.errors import ArtimodelError
-    from artimodel.evaluation import SUITES
+    from artimodel.evaluation import query_state_bounds, render_query_frame, simulate_case
     from artimodel.io import load_recording
     from artimodel.pipeline import BuildParams, build_model, observe
-    from artimodel.sim import simulate_recording
 
-    cfg = SUITES["standard"]
-    obj = None if case.urdf else case.object
     out: dict = {"case": case, "frames": []}
     t0 = time.perf_counter()
-    rec_dir = simulate_recording(
-        obj or case.object,
-        workdir / case.label.replace("/", "_"),
-        frames=cfg["frames"],
-        demos=cfg["demos"],
-        seed=case.seed,
-        noise=case.noise,
-        urdf=case.urdf,
-        joint=case.joint,
-    )
-    rec = load_recording(rec_dir)
+    rec = load_recording(simulate_case(case, "standard", workdir))
     try:
         model, _rep = build_model(rec, name=case.object, params=BuildParams(random_state=case.seed))
         out["model"] = model
     except ArtimodelError as exc:
         out["model_error"] = f"{type(exc).__name__}: {exc}"
-    gt_joints = rec.ground_truth.joints
-    demo_states = (
-        np.concatenate([d.state for d in rec.ground_truth.demos])
-        if rec.ground_truth.demos
-        else None
-    )
-    rng = np.random.default_rng(1000 + case.seed)
-    lo = np.array([j.lower for j in gt_joints])
-    hi = np.array([j.upper for j in gt_joints])
-    if demo_states is not None:
-        lo = np.maximum(lo, demo_states.min(axis=0))
-        hi = np.minimum(hi, demo_states.max(axis=0))
+    rng = np.random.default_rng(1000 + case.seed)  # the suite's generator: same states
+    lo, hi = query_state_bounds(rec.ground_truth)
     for i in range(n_frames):
         s = lo + rng.uniform(0.05, 0.95, size=len(lo)) * (hi - lo)
-        pts, robot, _d, _k, T = observe_sim_frame(
-            obj,
-            s,
-            seed=10_000 + 97 * case.seed + i,
-            noise=case.noise,
-            urdf=case.urdf,
-            joint=case.joint,
-        )
+        pts, robot, T = render_query_frame(case, s, i)
         frame = {"index": i, "state": s, "view_point": T[:3, 3].copy()}
         try:
             ob = observe(pts, robot, view_point=T[:3, 3])
@@ -165,19 +134,10 @@ def stored_models(cases: list[dict], ref_seed: int = 0) -> dict:
 def _moved(points, skeleton, rng):
     """The same frame with the whole world rotated about z and shifted."""
     from artimodel.geometry import rotation_about_axis
-    from artimodel.types import Skeleton
 
     R = rotation_about_axis([0, 0, 1], rng.uniform(0, 2 * math.pi))
     t = rng.uniform([-2, -2, -0.5], [2, 2, 0.5])
-    sk = Skeleton(
-        nodes=skeleton.nodes @ R.T + t,
-        node_kinds=list(skeleton.node_kinds),
-        edges=skeleton.edges,
-        lines=skeleton.lines @ R.T + t,
-        plane_like=skeleton.plane_like,
-        extent=skeleton.extent,
-    )
-    return points @ R.T + t, sk
+    return points @ R.T + t, skeleton.moved(R, t)
 
 
 def evaluate(

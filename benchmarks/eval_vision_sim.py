@@ -39,7 +39,8 @@ from pathlib import Path
 import numpy as np
 
 from artimodel.errors import VisionError
-from artimodel.geometry import axis_angle_error, line_to_line_distance
+from artimodel.evaluation import joint_errors
+from artimodel.geometry import axis_angle_error
 from artimodel.io.recording import load_recording
 from artimodel.kinematics import analyse_traces, track_nodes
 from artimodel.kinematics.refine import refine_joints_from_clouds
@@ -57,19 +58,22 @@ def topology(sk) -> str:
     return f"{len(sk.lines)}/{n_root}/{n_link}"
 
 
+def _joint_error(est, gt) -> tuple[float, float]:
+    """Axis angle error [deg] and axis line distance [mm] (NaN unless both are revolute), as
+    ``artimodel evaluate`` measures them (``evaluation.joint_errors``)."""
+    je = joint_errors(est, gt)
+    return float(je["axis_deg"]), float(je.get("position_mm", float("nan")))
+
+
 def _axis_errors(est_joints, gt_joints) -> tuple[list[float], list[float], list[int]]:
-    """Per ground-truth joint: angle error [deg] to the nearest estimated axis, line-to-line
-    distance [mm] (NaN for prismatic), and the index of that estimated joint."""
+    """Per ground-truth joint: the errors of the estimated joint with the nearest axis
+    (:func:`_joint_error`), and the index of that estimated joint."""
     ang, pos, idx = [], [], []
     for gj in gt_joints:
         k = min(range(len(est_joints)), key=lambda i: axis_angle_error(est_joints[i].axis, gj.axis))
-        e = est_joints[k]
-        ang.append(float(np.degrees(axis_angle_error(e.axis, gj.axis))))
-        pos.append(
-            1000 * line_to_line_distance(e.axis, e.origin, gj.axis, gj.origin)
-            if gj.type is JointType.REVOLUTE
-            else float("nan")
-        )
+        a, d = _joint_error(est_joints[k], gj)
+        ang.append(a)
+        pos.append(d)
         idx.append(k)
     return ang, pos, idx
 
@@ -139,12 +143,9 @@ def evaluate(name: str, seed: int, frames: int, cache: Path) -> dict:
                     idx = list(range(len(gt.joints)))
                     for gi, gj in enumerate(gt.joints):
                         e = rj[gi]
-                        r_ang.append(float(np.degrees(axis_angle_error(e.axis, gj.axis))))
-                        r_pos.append(
-                            1000 * line_to_line_distance(e.axis, e.origin, gj.axis, gj.origin)
-                            if gj.type is JointType.REVOLUTE
-                            else float("nan")
-                        )
+                        a, d = _joint_error(e, gj)
+                        r_ang.append(a)
+                        r_pos.append(d)
                         e_s = _state_errors(e, rs[:, gi], gj, gt.frame_states[:, gi])
                         r_smed.append(float(np.median(e_s)) if len(e_s) else float("nan"))
                         r_smax.append(float(np.max(e_s)) if len(e_s) else float("nan"))

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .errors import ArtimodelError
 from .geometry import axis_angle_error, joint_state_from_points, line_to_line_distance
@@ -31,6 +32,9 @@ __all__ = [
     "joint_errors",
     "force_rmse_per_phase",
     "suite_cases",
+    "simulate_case",
+    "query_state_bounds",
+    "render_query_frame",
     "evaluate_case",
     "aggregate",
     "format_table",
@@ -153,6 +157,11 @@ class Case:
     def label(self) -> str:
         return f"{self.object}/s{self.seed}/{self.noise}"
 
+    @property
+    def sim_object(self) -> str | None:
+        """The simulator's object name (None for a URDF case: the simulator takes the file)."""
+        return None if self.urdf else self.object
+
 
 SUITES = {
     "quick": {
@@ -211,11 +220,68 @@ def suite_cases(suite: str, data_root: str | os.PathLike[str] | None = None) -> 
     return cases
 
 
+def simulate_case(case: Case, suite: str, workdir: Path) -> Path:
+    """Simulate a case's recording as the suite does (its frames, demonstrations, seed, noise).
+
+    Returns
+    -------
+    Path
+        The recording directory, under ``workdir``.
+    """
+    from .sim import simulate_recording
+
+    cfg = SUITES[suite]
+    return simulate_recording(
+        case.object,
+        workdir / case.label.replace("/", "_"),
+        frames=cfg["frames"],
+        demos=cfg["demos"],
+        seed=case.seed,
+        noise=case.noise,
+        urdf=case.urdf,
+        joint=case.joint,
+    )
+
+
+def query_state_bounds(ground_truth) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Range the suite draws new joint states from: the joint limits within the demonstrated
+    range (the model knows no more: a faucet lever demonstrated from 0 to +90 deg is not asked
+    about -60 deg).
+
+    Returns
+    -------
+    lo, hi : ndarray, shape (n_joints,)
+    """
+    lo = np.array([j.lower for j in ground_truth.joints])
+    hi = np.array([j.upper for j in ground_truth.joints])
+    if ground_truth.demos:
+        demo_states = np.concatenate([d.state for d in ground_truth.demos])
+        lo = np.maximum(lo, demo_states.min(axis=0))
+        hi = np.minimum(hi, demo_states.max(axis=0))
+    return lo, hi
+
+
+def render_query_frame(case: Case, states: NDArray[np.float64], i: int):
+    """The suite's ``i``-th new frame of a case at joint ``states`` (render seed
+    ``10000 + 97 seed + i``); returns ``(points, robot, T_cam2world)`` as
+    :func:`artimodel.episode.observe_sim_frame` gives them."""
+    from .episode import observe_sim_frame
+
+    pts, robot, _depth, _intr, T = observe_sim_frame(
+        case.sim_object,
+        states,
+        seed=10_000 + 97 * case.seed + i,
+        noise=case.noise,
+        urdf=case.urdf,
+        joint=case.joint,
+    )
+    return pts, robot, T
+
+
 def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
     """Simulate, model and test one case; returns its metrics (errors are recorded, not raised)."""
     from .io import load_recording
     from .pipeline import BuildParams, build_model, estimate_state, observe
-    from .sim import simulate_recording
 
     cfg = SUITES[suite]
     res: dict[str, Any] = {
@@ -225,19 +291,9 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
         "noise": case.noise,
         "timings_s": {},
     }
-    obj = None if case.urdf else case.object
     try:
         t0 = time.perf_counter()
-        rec_dir = simulate_recording(
-            obj or case.object,
-            workdir / case.label.replace("/", "_"),
-            frames=cfg["frames"],
-            demos=cfg["demos"],
-            seed=case.seed,
-            noise=case.noise,
-            urdf=case.urdf,
-            joint=case.joint,
-        )
+        rec_dir = simulate_case(case, suite, workdir)
         res["timings_s"]["simulate"] = time.perf_counter() - t0
         rec = load_recording(rec_dir)
         model, rep = build_model(rec, name=case.object, params=BuildParams(random_state=case.seed))
@@ -272,27 +328,12 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
         res["force"] = force_rmse_per_phase(model, rec)
         # joint state from one frame at random states
         rng = np.random.default_rng(1000 + case.seed)
-        # new states are drawn within the demonstrated range: the model knows no more (a faucet
-        # lever demonstrated from 0 to +90 deg is not asked about -60 deg)
-        lo = np.array([j.lower for j in gt_joints])
-        hi = np.array([j.upper for j in gt_joints])
-        if demo_states is not None:
-            lo = np.maximum(lo, demo_states.min(axis=0))
-            hi = np.minimum(hi, demo_states.max(axis=0))
+        lo, hi = query_state_bounds(rec.ground_truth)
         errs, recog_frames = [], []
         t0 = time.perf_counter()
-        from .episode import observe_sim_frame
-
         for i in range(cfg["states"]):
             s = lo + rng.uniform(0.05, 0.95, size=len(lo)) * (hi - lo)
-            pts, robot, _d, _k, T = observe_sim_frame(
-                obj,
-                s,
-                seed=10_000 + 97 * case.seed + i,
-                noise=case.noise,
-                urdf=case.urdf,
-                joint=case.joint,
-            )
+            pts, robot, T = render_query_frame(case, s, i)
             try:
                 ob = observe(pts, robot, view_point=T[:3, 3])
             except ArtimodelError as exc:  # no object in this frame: counted, not fatal
@@ -323,7 +364,7 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
                 try:
                     ep = run_episode(
                         model,
-                        obj,
+                        case.sim_object,
                         s0,
                         seed=20_000 + i,
                         noise=case.noise,

@@ -321,29 +321,16 @@ def build_model(
                     random_state=params.random_state,
                     return_info=True,
                 )
+                not_refined = None if rinfo.refined else rinfo.reason
             except KinematicsError as exc:
-                rinfo = None
-                rep.notes.append(f"trace joints not refined on the object clouds: {exc}")
+                not_refined = str(exc)
             rep.timings["refine"] = time.perf_counter() - t_ref
-            if (
-                rinfo is not None
-                and rinfo.refined
-                and len(rep.trace_joints) > 1
-                and [j.type for j in refined] != [j.type for j in rep.trace_joints]
-            ):
-                # a chain's refinement re-decides each type from screw axes; where it disagrees
-                # with the traces' BIC fit, it was wrong (noise-free phone_arm: 1 of 8 joints)
-                rep.notes.append(
-                    "trace joints not refined on the object clouds: the chain refinement changed "
-                    f"joint types {[j.type.value for j in rep.trace_joints]} -> "
-                    f"{[j.type.value for j in refined]}"
-                )
-            elif rinfo is not None and rinfo.refined:
+            if not_refined is None:
                 rep.trace_joints = refined
                 rep.trace_analysis.joints = refined
                 rep.trace_analysis.frame_states = refined_states
-            elif rinfo is not None:
-                rep.notes.append(f"trace joints not refined on the object clouds: {rinfo.reason}")
+            else:
+                rep.notes.append(f"trace joints not refined on the object clouds: {not_refined}")
     else:
         rep.notes.append(
             f"skeletons in {n_good} frame(s) only: no node traces, no joint count from vision; "
@@ -421,30 +408,35 @@ def build_model(
     # --- state reference and reference skeleton ----------------------------------------------
     t0 = time.perf_counter()
     ref_points = ref_link = ref_state = None
-    usable = [k for k, o in enumerate(rep.observations) if len(o.points) >= 10]
-    if frame_states is not None and usable:
+    # the reference frame: the frame with the most object points among those with a known
+    # state; the model's skeleton is its skeleton (seen at reference_state) when it has one
+    with_skeleton = [k for k, o in enumerate(rep.observations) if o.skeleton is not None]
+    skeleton_frame = with_skeleton[0] if with_skeleton else None
+    usable = []
+    if frame_states is not None:
+        usable = [
+            k
+            for k, o in enumerate(rep.observations)
+            if len(o.points) >= 10 and np.all(np.isfinite(frame_states[k]))
+        ]
+    if usable:
+        k_ref = max(usable, key=lambda k: len(rep.observations[k].points))
         ref_points, ref_link, ref_state = make_state_reference(
-            [rep.observations[k].points for k in usable], frame_states[usable], joints
+            [rep.observations[k].points for k in usable],
+            frame_states[usable],
+            joints,
+            reference_frame=usable.index(k_ref),
         )
+        if rep.observations[k_ref].skeleton is not None:
+            skeleton_frame = k_ref
     else:
         rep.notes.append("no state reference: the frames' joint states are unknown")
-    # the model's skeleton: that of the reference frame (the usable frame with the most points,
-    # as make_state_reference picks it), whose joint state is reference_state; else the first
-    with_skeleton = [k for k, o in enumerate(rep.observations) if o.skeleton is not None]
-    first_good = with_skeleton[0] if with_skeleton else None
-    finite = []
-    if ref_points is not None:
-        finite = [k for k in usable if np.all(np.isfinite(frame_states[k]))]
-    if finite:
-        k_ref = max(finite, key=lambda k: len(rep.observations[k].points))
-        if rep.observations[k_ref].skeleton is not None:
-            first_good = k_ref
     rep.timings["reference"] = time.perf_counter() - t0
     report(progress, "reference", 1.0)
 
     model = ArticulatedModel(
         name=name or recording.meta.object,
-        skeleton=None if first_good is None else rep.observations[first_good].skeleton,
+        skeleton=None if skeleton_frame is None else rep.observations[skeleton_frame].skeleton,
         joints=joints,
         force_policy=policy,
         reference_points=ref_points,

@@ -837,11 +837,10 @@ def _has_reference(model: Any) -> bool:
 
 
 def _pose_reference(model: ArticulatedModel, pts, lab, q) -> NDArray[np.float64]:
-    out = pts.copy()
-    for j in np.unique(lab):
-        m = lab == j
-        out[m] = pose_points(model, pts[m], int(j), q)
-    return out
+    """Reference points labelled by link (``reference_link``), moved to joint states ``q``."""
+    from .kinematics.state import pose_points as pose_labelled_points
+
+    return pose_labelled_points(model.joints, pts, lab, _reference_state(model), q)
 
 
 #: Offset [m] along a 4th coordinate that keeps the posed clouds of one k-d tree apart.
@@ -903,6 +902,7 @@ def _prepared(model: ArticulatedModel):
     grids = [np.linspace(a, b, n) if b > a else np.array([a]) for a, b in spans]
     states = [np.array(c) for c in itertools.product(*grids)] if n_j else [np.zeros(0)]
     posed = [_pose_reference(model, full, full_lab, q) if n_j else full.copy() for q in states]
+    axes = np.array([_principal_yaw(p) for p in posed])
     data = {
         "points": full,
         "link": full_lab,
@@ -910,8 +910,8 @@ def _prepared(model: ArticulatedModel):
         "steps": np.array([(g[1] - g[0]) if len(g) > 1 else 0.0 for g in grids]),
         "states": states,
         "centres": np.array([p[sub].mean(axis=0) for p in posed]),
-        "axes": np.array([_principal_yaw(p) for p in posed]),
-        "lengths": np.array([_length_along(p, _principal_yaw(p)) for p in posed]),
+        "axes": axes,
+        "lengths": np.array([_length_along(p, yaw) for p, yaw in zip(posed, axes, strict=True)]),
         "heights": np.array([math.sqrt(12.0 * float(np.var(p[:, 2]))) for p in posed]),
         "coarse": _PoseSet([p[sub] for p in posed]),
         "full": _PoseSet(posed),
@@ -1042,10 +1042,7 @@ def geometric_fit(model: ArticulatedModel, points: ArrayLike) -> GeometricFit:
     obs = _observed_subset(pts, GEO_MAX_OBSERVED)
     # canonical frame of the observation: centroid at 0, horizontal principal axis along x
     c = obs.mean(axis=0)
-    xy = obs[:, :2] - c[:2]
-    w, v = np.linalg.eigh(xy.T @ xy)
-    major = v[:, int(np.argmax(w))]
-    phi = -math.atan2(float(major[1]), float(major[0]))
+    phi = -_principal_yaw(obs)
     R0 = _rot_z(np.array(phi))
     obs_c = (obs - c) @ R0.T
     coarse = obs_c[:: max(1, len(obs_c) // GEO_COARSE_POINTS)]
@@ -1057,7 +1054,7 @@ def geometric_fit(model: ArticulatedModel, points: ArrayLike) -> GeometricFit:
     n_pose = len(data["states"])
     n_yaw = GEO_N_YAW + 4
     uniform = 2.0 * math.pi * np.arange(GEO_N_YAW) / GEO_N_YAW
-    length_obs = math.sqrt(12.0 * float(np.var(coarse[:, 0])))
+    length_obs = _length_along(coarse, 0.0)
     height_obs = math.sqrt(12.0 * float(np.var(coarse[:, 2])))
     pose, theta, trans = [], [], []
     for g in range(n_pose):

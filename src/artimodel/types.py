@@ -337,6 +337,27 @@ class Skeleton:
     def n_roots(self) -> int:
         return sum(k == "root" for k in self.node_kinds)
 
+    def moved(self, R: ArrayLike, t: ArrayLike) -> Skeleton:
+        """The same skeleton moved rigidly, ``x -> R x + t``; topology and extents stay.
+
+        Parameters
+        ----------
+        R : array-like, shape (3, 3)
+            Rotation.
+        t : array-like, shape (3,)
+            Translation [m].
+        """
+        R = np.asarray(R, dtype=np.float64)
+        t = np.asarray(t, dtype=np.float64)
+        return Skeleton(
+            nodes=self.nodes @ R.T + t,
+            node_kinds=list(self.node_kinds),
+            edges=self.edges,
+            lines=self.lines @ R.T + t,
+            plane_like=self.plane_like,
+            extent=self.extent,
+        )
+
     @property
     def n_links(self) -> int:
         return sum(k == "link" for k in self.node_kinds)

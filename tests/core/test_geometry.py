@@ -72,12 +72,14 @@ def test_voxel_downsample_centroids():
 
 def test_voxel_downsample_matches_row_unique_reference():
     pts = np.random.default_rng(0).uniform(-1, 1, size=(5000, 3))
-    cent, inv = voxel_downsample(pts, 0.1)
-    keys = np.floor((pts - pts.min(axis=0)) / 0.1).astype(np.int64)
-    _, ref_inv = np.unique(keys, axis=0, return_inverse=True)
-    assert np.array_equal(inv, ref_inv.reshape(-1))
-    for v in (0, 17, len(cent) - 1):
-        assert np.allclose(cent[v], pts[inv == v].mean(axis=0))
+    for size in (0.01, 0.1):
+        cent, inv, counts = voxel_downsample(pts, size, return_counts=True)
+        keys = np.floor((pts - pts.min(axis=0)) / size).astype(np.int64)
+        _, ref_inv, ref_counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        assert np.array_equal(inv, ref_inv.reshape(-1))
+        assert np.array_equal(counts, ref_counts) and np.array_equal(counts, np.bincount(inv))
+        for v in (0, 17, len(cent) - 1):
+            assert np.allclose(cent[v], pts[inv == v].mean(axis=0))
 
 
 def test_line_distances():

@@ -66,6 +66,18 @@ def test_skeleton_round_trip_and_counts():
         Skeleton(nodes=np.zeros((1, 3)), node_kinds=["leaf"], edges=[], lines=[])
 
 
+def test_skeleton_moved_rigidly_keeps_topology_and_distances():
+    s = make_skeleton(np.random.default_rng(0))
+    c, sn = np.cos(0.7), np.sin(0.7)
+    R = np.array([[c, -sn, 0.0], [sn, c, 0.0], [0.0, 0.0, 1.0]])
+    t = np.array([1.0, -2.0, 0.5])
+    m = s.moved(R, t)
+    assert np.allclose(m.nodes, s.nodes @ R.T + t) and np.allclose(m.lines, s.lines @ R.T + t)
+    assert m.node_kinds == s.node_kinds and np.array_equal(m.edges, s.edges)
+    assert m.plane_like == s.plane_like and np.array_equal(m.extent, s.extent)
+    assert s.moved(np.eye(3), np.zeros(3)) == s
+
+
 def test_model_round_trip_is_exact():
     rng = np.random.default_rng(1)
     m = ArticulatedModel(

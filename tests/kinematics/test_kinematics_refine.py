@@ -272,3 +272,19 @@ def test_two_link_chain_recovers_both_axes():
         sign = 1.0 if j.axis @ t.axis > 0 else -1.0
         err = np.degrees(np.abs(sign * fs[:, k] - states[:, k]))
         assert np.median(err) < 1.0, k
+
+
+def test_chain_refinement_that_changes_a_joint_type_keeps_the_coarse_joints():
+    """Each chain level re-decides its type from screw axes; where that disagrees with the
+    coarse (node-trace) types the coarse joints come back, with the reason."""
+    clouds, states, truth = _two_link_chain_frames(seed=7)
+    c1 = _coarse_from(truth[0], tilt_deg=6.0, shift_m=0.02)
+    c2 = _coarse_from(truth[1], tilt_deg=8.0, shift_m=0.03, jtype=JointType.PRISMATIC)
+    c1.name, c2.name, c2.parent = "j1", "j2", 0  # the distal joint is revolute
+    coarse_states = states + np.random.default_rng(1).normal(0, 0.002, states.shape)
+    joints, fs, info = refine_joints_from_clouds([c1, c2], clouds, coarse_states, return_info=True)
+    assert not info.refined and info.type_changed
+    assert "changed the joint types ['revolute', 'prismatic'] -> ['revolute', 'revolute']" in (
+        info.reason
+    )
+    assert joints[0] is c1 and joints[1] is c2 and np.array_equal(fs, coarse_states)

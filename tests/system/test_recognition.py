@@ -784,17 +784,7 @@ def test_geometric_fit_finds_placement_and_state(ref_models):
 
 
 def _moved(skel, pts, R, t):
-    return (
-        Skeleton(
-            nodes=skel.nodes @ R.T + t,
-            node_kinds=list(skel.node_kinds),
-            edges=skel.edges,
-            lines=skel.lines @ R.T + t,
-            plane_like=skel.plane_like,
-            extent=skel.extent,
-        ),
-        pts @ R.T + t,
-    )
+    return skel.moved(R, t), pts @ R.T + t
 
 
 def test_ranking_with_points_is_invariant_to_rigid_motion(ref_models):

@@ -81,19 +81,6 @@ def test_only_planes_no_object():
         object_cloud_from_points(pts)
 
 
-def test_voxel_grid_matches_voxel_downsample(scene):
-    from artimodel.geometry import voxel_downsample
-    from artimodel.vision.segmentation import voxel_grid
-
-    _, pts, _, _ = scene
-    for size in (0.01, 0.035):
-        a, ia = voxel_downsample(pts, size)
-        b, ib, counts = voxel_grid(pts, size)
-        assert np.array_equal(ia, ib)
-        assert np.allclose(a, b, atol=1e-12)
-        assert np.array_equal(counts, np.bincount(ia))
-
-
 def test_ransac_plane_recovers_a_noisy_plane():
     from artimodel.vision import ransac_plane
 

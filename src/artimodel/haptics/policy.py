@@ -687,7 +687,6 @@ def fit_force_policy_from_states(
         "align": bool(align),
         "n_grid": int(n_grid),
         "n_despiked": int(n_spikes),
-        "velocity_input": bool(velocity_input),
     }
     for pi, phase in enumerate(PHASES):
         report(progress, f"force policy: {phase}", pi / len(PHASES))

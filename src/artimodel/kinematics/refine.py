@@ -64,6 +64,7 @@ vertical axis) slides within itself and its step looks rigid.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -156,13 +157,17 @@ class RefineInfo:
 # small helpers
 
 
-def _normals(pts: NDArray, k: int = 10) -> NDArray:
-    """Unit normals by PCA of the k nearest neighbours, shape (n_points, 3)."""
-    k = min(k, len(pts))
+def _normals(
+    pts: NDArray, k: int = 10, cloud: NDArray | None = None, tree: cKDTree | None = None
+) -> NDArray:
+    """Unit normals at ``pts`` by PCA of their k nearest neighbours in ``cloud`` (default
+    ``pts`` itself; ``tree``: its k-d tree, when already built), shape (n_points, 3)."""
+    cloud = pts if cloud is None else cloud
+    k = min(k, len(cloud))
     if k < 3:
         return np.tile([0.0, 0.0, 1.0], (len(pts), 1))
-    _, idx = cKDTree(pts).query(pts, k=k)
-    nb = pts[idx] - pts[idx].mean(axis=1, keepdims=True)
+    _, idx = (tree if tree is not None else cKDTree(cloud)).query(pts, k=k)
+    nb = cloud[idx] - cloud[idx].mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", nb, nb)
     _, vec = np.linalg.eigh(cov)
     return vec[:, :, 0]
@@ -188,6 +193,14 @@ class _Frame:
     pts: NDArray  # downsampled cloud, (n, 3)
     nrm: NDArray  # its normals, (n, 3)
     tree: cKDTree
+
+
+def _reference_points(frame: _Frame, rng: np.random.Generator, max_points: int) -> NDArray:
+    """The reference frame's (downsampled) points, at most ``4 * max_points`` of them."""
+    pts = frame.pts
+    if len(pts) > 4 * max_points:
+        pts = pts[np.sort(rng.choice(len(pts), 4 * max_points, replace=False))]
+    return pts
 
 
 def _icp(
@@ -292,7 +305,7 @@ def _irls(resid, jac, x0: NDArray, scale: float, n_iter: int = 12) -> tuple[NDAr
 
 def _rodrigues(a: NDArray, angle: float) -> NDArray:
     """Rotation matrix about unit ``a`` (no input checks: the inner loop)."""
-    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    K = _skew(a)
     return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
 
 
@@ -698,9 +711,7 @@ def _refine_chain(
     # while only the root moves, the step is rigid and most points find a partner; once a child
     # link moves, its points do not. The longest run of rigid steps gives the root's frames.
     ref0 = max(usable, key=lambda k: len(frames[k].pts))
-    ref_pts = frames[ref0].pts
-    if len(ref_pts) > 4 * max_points:
-        ref_pts = ref_pts[np.sort(rng.choice(len(ref_pts), 4 * max_points, replace=False))]
+    ref_pts = _reference_points(frames[ref0], rng, max_points)
     mov = _moving_mask_free(ref_pts, frames, ref0, tau)
     if mov.sum() < 10:
         info.reason = f"only {int(mov.sum())} reference points move (need 10)"
@@ -766,9 +777,7 @@ def _refine_chain(
         )
         return None
     ref = max(rigid, key=lambda k: len(frames[k].pts))
-    ref_pts = frames[ref].pts
-    if len(ref_pts) > 4 * max_points:
-        ref_pts = ref_pts[np.sort(rng.choice(len(ref_pts), 4 * max_points, replace=False))]
+    ref_pts = _reference_points(frames[ref], rng, max_points)
     src = ref_pts[_moving_mask_free(ref_pts, frames, ref, tau)]
     if len(src) > max_points:
         src = src[np.sort(rng.choice(len(src), max_points, replace=False))]
@@ -827,19 +836,7 @@ def _refine_chain(
         if st_tree is not None:
             c = c[st_tree.query(c, k=1)[0] > 1.5 * voxel]
         unrooted.append(_move(t0, a0, o0, -s0[k], c) if len(c) else empty)
-    sub = [
-        Joint(
-            type=j.type,
-            axis=j.axis,
-            origin=j.origin,
-            lower=j.lower,
-            upper=j.upper,
-            name=j.name,
-            parent=j.parent - 1,
-            reference_point=j.reference_point,
-        )
-        for j in joints[1:]
-    ]
+    sub = [dataclasses.replace(j, parent=j.parent - 1) for j in joints[1:]]
     rest, s_rest, i_rest = refine_joints_from_clouds(sub, unrooted, None, **kw)
     info.chain.append(i_rest)
     if not i_rest.refined:
@@ -974,17 +971,9 @@ def refine_joints_from_clouds(
     if want_chain:
         chain_in = list(joints)
         while len(chain_in) < n_chain:
-            last = chain_in[-1]
             chain_in.append(
-                Joint(
-                    type=last.type,
-                    axis=last.axis,
-                    origin=last.origin,
-                    lower=last.lower,
-                    upper=last.upper,
-                    name=f"joint_{len(chain_in)}",
-                    parent=len(chain_in) - 1,
-                    reference_point=last.reference_point,
+                dataclasses.replace(
+                    chain_in[-1], name=f"joint_{len(chain_in)}", parent=len(chain_in) - 1
                 )
             )
         chain_in = chain_in[:n_chain]
@@ -1031,13 +1020,22 @@ def refine_joints_from_clouds(
         res = _refine_chain(chain_in, cl, frames, usable, voxel, info, kw, rng, max_points, cs)
         if res is None:
             return done(joints, fs_in)
+        before = [j.type.value for j in joints]
+        after = [j.type.value for j in res[0][: len(joints)]]
+        if after != before:
+            # each level re-decides its type from screw axes; in a chain, where that disagrees
+            # with the node traces' BIC fit it was wrong (noise-free phone_arm: 1 of 8 joints)
+            info.type_changed = True
+            info.reason = (
+                f"the chain refinement changed the joint types {before} -> {after}; the coarse "
+                "joints are kept"
+            )
+            return done(joints, fs_in)
         info.refined = True
         return done(*res)
     ref = max(usable, key=lambda k: len(frames[k].pts))
     info.reference_frame = ref
-    ref_pts = frames[ref].pts
-    if len(ref_pts) > 4 * max_points:
-        ref_pts = ref_pts[np.sort(rng.choice(len(ref_pts), 4 * max_points, replace=False))]
+    ref_pts = _reference_points(frames[ref], rng, max_points)
 
     # --- stage 1: moving points without a joint -----------------------------------------------
     mov = _moving_mask_free(ref_pts, frames, ref, tau)
@@ -1086,13 +1084,7 @@ def refine_joints_from_clouds(
     radii = [4 * voxel, 3 * voxel, 2 * voxel, 1.5 * voxel, 1.5 * voxel]
     s = _wrap(jtype, s, ref)
     raw_tree = cKDTree(cl[ref])
-
-    def src_normals(src: NDArray) -> NDArray:
-        _, idx = raw_tree.query(src, k=min(SRC_NORMAL_K, len(cl[ref])))
-        nb = cl[ref][idx] - cl[ref][idx].mean(axis=1, keepdims=True)
-        return np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))[1][:, :, 0]
-
-    sn = src_normals(src)
+    sn = _normals(src, SRC_NORMAL_K, cl[ref], raw_tree)
     a, o, s, rms, inl = _optimise(jtype, a, o, s, src, targets, ref, voxel, radii, sn)
     win2 = math.radians(8.0) if rev else 2 * voxel
     s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2)
@@ -1102,7 +1094,7 @@ def refine_joints_from_clouds(
         src = pick(mov2)
         targets = _moving_targets(frames, ref, ref_pts[~mov2], voxel)
         s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2)
-        sn = src_normals(src)
+        sn = _normals(src, SRC_NORMAL_K, cl[ref], raw_tree)
         a, o, s, rms, inl = _optimise(
             jtype, a, o, s, src, targets, ref, voxel, [2 * voxel, 1.5 * voxel, 1.5 * voxel], sn
         )

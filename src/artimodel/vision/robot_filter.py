@@ -322,11 +322,12 @@ def robot_point_mask(
     pts = check_points(points_world, "points")
     if not isinstance(robot, RobotPose):
         raise InputError(f"Expected robot as a RobotPose, got {type(robot).__name__}")
-    vp = _check_view_point(view_point)
+    vp = check_view_point(view_point)
     return _mask(pts, robot, params, vp)
 
 
-def _check_view_point(view_point: ArrayLike | None) -> NDArray[np.float64] | None:
+def check_view_point(view_point: ArrayLike | None) -> NDArray[np.float64] | None:
+    """The camera position as an ndarray, shape (3,), or None; InputError when malformed."""
     if view_point is None:
         return None
     vp = np.asarray(view_point, dtype=np.float64).reshape(-1)

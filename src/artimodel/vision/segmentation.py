@@ -15,10 +15,10 @@ voxel of its cluster. Pass ``view_point`` (the camera position) so that the robo
 sensor's noise (tight across the ray) rather than by ``margin_m`` all round.
 
 Speed (one core, a 300k-point Kinect frame; ``benchmarks/bench_skeleton.py --frames-only``): the
-voxel grid sorts int32 keys once (:func:`voxel_grid`); the live voxels are compacted as background
-planes go, so later RANSAC rounds see a fraction of the cloud; RANSAC refits on an even spread of
-at most 10k inliers from the 3 x 3 scatter matrix (numpy's ``mean(axis=0)`` over (n, 3) alone cost
-more than the old SVD) and counts all inliers once; a plane's patch width is measured on a 2-D
+voxel grid sorts int32 keys once (:func:`artimodel.geometry.voxel_downsample`); the live voxels
+are compacted as background planes go, so later RANSAC rounds see a fraction of the cloud; RANSAC
+refits on an even spread of at most 10k inliers (:func:`artimodel.geometry.fit_plane`, from the
+3 x 3 scatter matrix) and counts all inliers once; a plane's patch width is measured on a 2-D
 grid in the plane (``scipy.ndimage.label``) instead of a KD-tree over coarse voxels.
 """
 
@@ -34,11 +34,11 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import InputError, VisionError
-from ..geometry import points_from_depth
+from ..geometry import fit_plane, points_from_depth, voxel_downsample
 from ..types import Intrinsics
-from ..validation import check_points, check_transform
+from ..validation import check_points
 from ._threads import single_blas_thread
-from .robot_filter import SelfFilterParams, _check_view_point, _mask
+from .robot_filter import SelfFilterParams, check_view_point, robot_point_mask
 from .robot_model import RobotPose
 
 __all__ = [
@@ -49,7 +49,6 @@ __all__ = [
     "object_cloud_from_depth",
     "ransac_plane",
     "euclidean_clusters",
-    "voxel_grid",
 ]
 
 
@@ -206,61 +205,6 @@ class ObjectCloud:
         }
 
 
-def voxel_grid(
-    points: NDArray[np.float64], voxel_m: float
-) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
-    """Voxel-grid filter (as :func:`artimodel.geometry.voxel_downsample`, same voxels and order),
-    about twice as fast on a frame: int32 keys, one sort, centroids by ``np.bincount``.
-
-    Parameters
-    ----------
-    points : ndarray, shape (n_points, 3)
-    voxel_m : float
-
-    Returns
-    -------
-    centroids : ndarray, shape (n_voxels, 3)
-        Sorted by voxel index (x, then y, then z).
-    inverse : ndarray, shape (n_points,), int
-    counts : ndarray, shape (n_voxels,), int
-    """
-    n = len(points)
-    if n == 0:
-        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    cols = [np.ascontiguousarray(points[:, k]) for k in range(3)]
-    inv_v = 1.0 / voxel_m
-    lo = [float(c.min()) for c in cols]
-    dims = [int((float(c.max()) - m) * inv_v) + 1 for c, m in zip(cols, lo, strict=True)]
-    small = dims[0] * dims[1] * dims[2] < 2**31
-    # non-negative values: truncation is the floor; int32 keys sort faster
-    it = np.int32 if small else np.int64
-    ks = [((c - m) * inv_v).astype(it) for c, m in zip(cols, lo, strict=True)]
-    key = (ks[0] * it(dims[1]) + ks[1]) * it(dims[2]) + ks[2]
-    order = np.argsort(key)
-    kso = key[order]
-    flag = np.empty(n, dtype=bool)
-    flag[0] = True
-    np.not_equal(kso[1:], kso[:-1], out=flag[1:])
-    inverse = np.empty(n, dtype=np.int64)
-    inverse[order] = np.cumsum(flag) - 1
-    starts = np.flatnonzero(flag)
-    counts = np.diff(np.append(starts, n))
-    nv = len(starts)
-    cent = np.column_stack([np.bincount(inverse, weights=c, minlength=nv) for c in cols])
-    return cent / counts[:, None], inverse, counts
-
-
-def _fit_plane_fast(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Total-least-squares plane (as :func:`artimodel.geometry.fit_plane`) from the 3 x 3
-    scatter matrix: two matrix products instead of an SVD of all the points (numpy's
-    ``mean(axis=0)`` of an (n, 3) array is itself slower than both)."""
-    n = len(points)
-    c = (np.ones(n) @ points) / n
-    S = points.T @ points - n * np.outer(c, c)
-    _, v = np.linalg.eigh(S)
-    return v[:, 0], c
-
-
 def ransac_plane(
     points: NDArray[np.float64],
     distance_m: float,
@@ -314,7 +258,7 @@ def ransac_plane(
             break
         if len(sel) > max_fit_points:  # the fit's noise is ~1/sqrt(n)
             sel = sel[:: -(-len(sel) // max_fit_points)]
-        normal, c = _fit_plane_fast(spread[sel])
+        normal, c = fit_plane(spread[sel])
         off = -float(normal @ c)
     inl = np.abs(points @ normal + off) <= distance_m
     return normal, float(off), inl
@@ -362,7 +306,7 @@ def _patch_extent(
 
     c0 = (np.ones(len(points)) @ points) / len(points)
     if normal is None:
-        normal, _ = _fit_plane_fast(points)
+        normal, _ = fit_plane(points)
     n = normal / np.linalg.norm(normal)
     u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     u /= np.linalg.norm(u)
@@ -433,9 +377,9 @@ def object_cloud_from_points(
     pts = check_points(points_world, "scene points")
     if len(pts) == 0:
         raise VisionError("Expected a scene cloud with points, got none (the depth frame is empty)")
-    vp = _check_view_point(view_point) if view_point is not None else None
+    vp = check_view_point(view_point)
     rng = np.random.default_rng(params.random_state)
-    vox, inverse, counts = voxel_grid(pts, params.voxel_m)
+    vox, inverse, counts = voxel_downsample(pts, params.voxel_m, return_counts=True)
     n_vox = len(vox)
     t1 = time.process_time()
     timings["voxels"] = t1 - t0
@@ -443,9 +387,7 @@ def object_cloud_from_points(
     robot_vox = np.zeros(n_vox, dtype=bool)
     robot_pt = np.zeros(len(pts), dtype=bool)
     if robot is not None:
-        if not isinstance(robot, RobotPose):
-            raise InputError(f"Expected robot as a RobotPose, got {type(robot).__name__}")
-        robot_pt = _mask(pts, robot, params.robot, vp)
+        robot_pt = robot_point_mask(pts, robot, params.robot, vp)
         # a voxel is the robot's when most of its points are (the others stay object points)
         frac = np.bincount(inverse[robot_pt], minlength=n_vox) / counts
         robot_vox = frac > 0.5
@@ -530,7 +472,7 @@ def object_cloud_from_points(
     if abs(cell - params.voxel_m) <= 1e-9:  # the scene grid is the clustering grid
         coarse, cinv = vox[members], np.arange(len(members))
     else:
-        coarse, cinv, _ = voxel_grid(vox[members], cell)
+        coarse, cinv = voxel_downsample(vox[members], cell)
     clab = euclidean_clusters(coarse, params.cluster_tolerance_m)
     lab = clab[cinv]
     is_obj = alive[members]
@@ -624,26 +566,6 @@ def object_cloud_from_depth(
             f"The depth image holds no valid depth ({depth.size} pixels, all 0 or NaN); "
             "check the depth_scale and that the camera sees the scene"
         )
-    pts = _back_project(depth, intrinsics, T_cam2world)
+    pts, _ = points_from_depth(depth, intrinsics, T_cam2world)
     T = np.asarray(T_cam2world, dtype=np.float64)
     return object_cloud_from_points(pts, params=params, robot=robot, view_point=T[:3, 3])
-
-
-def _back_project(
-    depth: NDArray[np.float64], intrinsics: Intrinsics, T_cam2world: ArrayLike
-) -> NDArray[np.float64]:
-    """World points of the valid pixels, row-major (as :func:`artimodel.geometry.points_from_depth`
-    to 1e-15 m), about 3x faster: per-column / per-row ray factors and the rigid transform
-    written out per coordinate, shape (n_points, 3)."""
-    if depth.shape != (intrinsics.height, intrinsics.width):
-        return points_from_depth(depth, intrinsics, T_cam2world)[0]  # raises the shape error
-    T = check_transform(T_cam2world, "T_cam2world")
-    valid = (depth > 0) & np.isfinite(depth)
-    rows, cols = np.nonzero(valid)
-    z = depth[valid]
-    x = ((np.arange(intrinsics.width) - intrinsics.cx) / intrinsics.fx)[cols] * z
-    y = ((np.arange(intrinsics.height) - intrinsics.cy) / intrinsics.fy)[rows] * z
-    out = np.empty((len(z), 3))
-    for k in range(3):
-        out[:, k] = T[k, 0] * x + T[k, 1] * y + T[k, 2] * z + T[k, 3]
-    return out
