@@ -21,12 +21,24 @@ frames where only the root moves when the traces found the chain; otherwise the 
 its refined joint k is compared with ground-truth joint k (not the nearest axis: both axes are
 vertical, so the nearest-axis angle says nothing about which joint was found).
 
+``--partnet`` adds the PartNet-Mobility objects of ../shared/data/partnet-mobility (the
+standard suite's cases, ``evaluation.suite_cases("standard")``: Microwave_7236, Faucet_148,
+CabinetTall_46236 door and drawer), simulated as ``evaluation.simulate_case`` does (URDF and the
+joint to model) with ``--frames`` / ``--demos``; ``--partnet-only`` runs only them. ``--demos 3``
+simulates as the standard suite does (the depth frames depend on the number of demonstrations:
+the seeded plans of all demonstrations are drawn first); the default 1 keeps the cached
+recordings of earlier sessions. ``--no-refine`` skips the cloud refinement (vision count and
+trace axes only, ~1 s per recording once the skeletons are cached).
+
 Usage::
 
     .venv/bin/python benchmarks/eval_vision_sim.py [--objects drawer tap] [--seeds 0 1 2]
-        [--frames 20] [--cache /tmp/eval_vision_sim]
+        [--frames 20] [--demos 1] [--noise kinect] [--partnet | --partnet-only] [--no-refine]
+        [--reuse-vision] [--cache /tmp/eval_vision_sim]
 
-Recordings are cached in ``--cache`` (re-simulated when absent).
+Recordings are cached in ``--cache`` (re-simulated when absent); the skeleton nodes and object
+clouds of every frame are written next to them (``<recording>/vision_nodes.npz``) and read
+back with ``--reuse-vision`` (for iterating on kinematics; stale once vision/ changes).
 """
 
 from __future__ import annotations
@@ -39,17 +51,96 @@ from pathlib import Path
 import numpy as np
 
 from artimodel.errors import VisionError
-from artimodel.evaluation import joint_errors
+from artimodel.evaluation import joint_errors, suite_cases
 from artimodel.geometry import axis_angle_error
 from artimodel.io.recording import load_recording
 from artimodel.kinematics import analyse_traces, track_nodes
 from artimodel.kinematics.refine import refine_joints_from_clouds
-from artimodel.pipeline import FrameObservation, observe, robot_pose_for_frame
+from artimodel.pipeline import observe, robot_pose_for_frame
 from artimodel.sim import simulate_recording
 from artimodel.types import JointType
 
 OBJECTS = ("car_door", "cabinet_door", "dishwasher", "drawer", "tap", "phone_arm")
 EXPECTED = {"phone_arm": 2}
+
+
+def partnet_cases() -> dict[str, tuple[str, str]]:
+    """PartNet-Mobility cases of the standard suite: name -> (urdf, joint)."""
+    return {c.object: (c.urdf, c.joint) for c in suite_cases("standard") if c.urdf and c.seed == 0}
+
+
+def _recording_dir(
+    name: str, seed: int, frames: int, demos: int, cache: Path, noise: str = "kinect"
+) -> Path:
+    tag = (
+        f"{name}_s{seed}_f{frames}"
+        + ("" if demos == 1 else f"_d{demos}")
+        + ("" if noise == "kinect" else f"_{noise}")
+    )
+    path = cache / tag
+    if not (path / "meta.json").exists():
+        urdf, joint = partnet_cases().get(name, (None, None))
+        simulate_recording(
+            name,
+            path,
+            frames=frames,
+            demos=demos,
+            seed=seed,
+            noise=noise,
+            urdf=urdf,
+            joint=joint,
+        )
+    return path
+
+
+def _observations(rec, path: Path, reuse: bool = False) -> tuple[list, list[float]]:
+    """Per-frame observations (skeleton nodes and object points only), written next to the
+    recording and read back from there when ``reuse`` (then the seconds per frame are those of
+    the run that wrote them)."""
+    cache = path / "vision_nodes.npz"
+    if reuse and cache.exists():
+        z = np.load(cache, allow_pickle=True)
+        obs = [
+            _CachedObs(n if ok else None, p, str(e), topo=str(tp))
+            for n, p, ok, e, tp in zip(
+                z["nodes"], z["points"], z["ok"], z["errors"], z["topo"], strict=True
+            )
+        ]
+        return obs, list(z["secs"])
+    vp = rec.meta.T_cam2world[:3, 3]
+    obs, secs = [], []
+    for i in range(rec.n_frames):
+        t0 = time.perf_counter()
+        try:
+            o = observe(rec.points(i), robot_pose_for_frame(rec, i), view_point=vp)
+            sk = o.skeleton
+            obs.append(_CachedObs(None if sk is None else sk.nodes, o.points, o.error, sk))
+        except VisionError as exc:  # no object at all in this frame
+            obs.append(_CachedObs(None, np.zeros((0, 3)), str(exc)))
+        secs.append(time.perf_counter() - t0)
+    nodes = np.empty(len(obs), dtype=object)
+    pts = np.empty(len(obs), dtype=object)
+    for i, o in enumerate(obs):
+        nodes[i] = o.nodes if o.nodes is not None else np.zeros((0, 3))
+        pts[i] = o.points
+    np.savez(
+        cache,
+        nodes=nodes,
+        points=pts,
+        ok=np.array([o.nodes is not None for o in obs]),
+        errors=np.array([o.error for o in obs]),
+        topo=np.array([o.topology for o in obs]),
+        secs=np.array(secs),
+    )
+    return obs, secs
+
+
+class _CachedObs:
+    """What the evaluation needs of a ``pipeline.FrameObservation``."""
+
+    def __init__(self, nodes, points, error: str, skeleton=None, topo: str = "") -> None:
+        self.nodes, self.points, self.error = nodes, points, error
+        self.topology = topology(skeleton) if skeleton is not None else topo
 
 
 def topology(sk) -> str:
@@ -95,22 +186,21 @@ def _fmt(vals: list[float], nd: int = 1) -> str:
     return "/".join("-" if not np.isfinite(v) else f"{v:.{nd}f}" for v in vals) if vals else "-"
 
 
-def evaluate(name: str, seed: int, frames: int, cache: Path) -> dict:
-    path = cache / f"{name}_s{seed}_f{frames}"
-    if not (path / "meta.json").exists():
-        simulate_recording(name, path, frames=frames, demos=1, seed=seed)
+def evaluate(
+    name: str,
+    seed: int,
+    frames: int,
+    cache: Path,
+    demos: int = 1,
+    refine: bool = True,
+    reuse_vision: bool = False,
+    noise: str = "kinect",
+) -> dict:
+    path = _recording_dir(name, seed, frames, demos, cache, noise)
     rec = load_recording(path)
-    vp = rec.meta.T_cam2world[:3, 3]
-    obs, secs = [], []
-    for i in range(rec.n_frames):
-        t0 = time.perf_counter()
-        try:
-            obs.append(observe(rec.points(i), robot_pose_for_frame(rec, i), view_point=vp))
-        except VisionError as exc:  # no object at all in this frame
-            obs.append(FrameObservation(None, None, str(exc)))
-        secs.append(time.perf_counter() - t0)
-    ok = [o for o in obs if o.skeleton is not None]
-    hist = Counter(topology(o.skeleton) for o in ok)
+    obs, secs = _observations(rec, path, reuse_vision)
+    ok = [o for o in obs if o.nodes is not None]
+    hist = Counter(o.topology for o in ok)
     n_joints, err, perr = 0, [], []
     r_ang, r_pos, r_smed, r_smax, r_sec = [], [], [], [], float("nan")
     r_note = ""
@@ -118,17 +208,17 @@ def evaluate(name: str, seed: int, frames: int, cache: Path) -> dict:
     gt = rec.ground_truth
     if ok:
         try:
-            traces = track_nodes([o.skeleton.nodes for o in ok])
+            traces = track_nodes([o.nodes for o in ok])
             ta = analyse_traces(traces)
             n_joints = ta.count.n_joints
             if ta.joints:
                 err, perr, _ = _axis_errors(ta.joints, gt.joints)
             single = EXPECTED.get(name, 1) == 1
-            if ta.joints:
+            if ta.joints and refine:
                 t0 = time.perf_counter()
                 n_exp = EXPECTED.get(name, 1)
                 fs_tr = np.full((len(obs), len(ta.joints)), np.nan)
-                ok_idx = [i for i, o in enumerate(obs) if o.skeleton is not None]
+                ok_idx = [i for i, o in enumerate(obs) if o.nodes is not None]
                 fs_tr[ok_idx] = ta.frame_states
                 rj, rs, info = refine_joints_from_clouds(
                     list(ta.joints),
@@ -159,11 +249,9 @@ def evaluate(name: str, seed: int, frames: int, cache: Path) -> dict:
                         r_note = f"refined type {rj[0].type.value}"
                 else:
                     r_note = info.reason[:50]
-            elif ta.joints:
-                r_note = "chain"
         except Exception as exc:  # noqa: BLE001 - a table row, not a crash
             note = f"{type(exc).__name__}: {str(exc)[:60]}"
-    errors = [o.error for o in obs if o.skeleton is None]
+    errors = [o.error for o in obs if o.nodes is None]
     return {
         "object": name,
         "seed": seed,
@@ -195,9 +283,23 @@ def main() -> None:
     ap.add_argument("--objects", nargs="+", default=list(OBJECTS))
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--demos", type=int, default=1)
+    ap.add_argument("--noise", choices=["kinect", "none"], default="kinect")
+    ap.add_argument("--partnet", action="store_true", help="also the PartNet-Mobility objects")
+    ap.add_argument("--partnet-only", action="store_true", help="only the PartNet objects")
+    ap.add_argument("--no-refine", action="store_true", help="skip the cloud refinement")
+    ap.add_argument(
+        "--reuse-vision",
+        action="store_true",
+        help="read the skeleton nodes written by an earlier run (stale once vision/ changes)",
+    )
     ap.add_argument("--cache", type=Path, default=Path("/tmp/eval_vision_sim"))
     args = ap.parse_args()
     args.cache.mkdir(parents=True, exist_ok=True)
+    if args.partnet_only:
+        args.objects = list(partnet_cases())
+    elif args.partnet:
+        args.objects = [*args.objects, *partnet_cases()]
     head = (
         f"{'object':13s} {'seed':>4s} {'frames':>6s}  {'topology (lines/roots/links:frames)':38s} "
         f"{'joints':>6s} {'axis deg':>9s} {'pos mm':>7s} {'s/frame':>7s} | "
@@ -208,7 +310,16 @@ def main() -> None:
     rows = []
     for name in args.objects:
         for seed in args.seeds:
-            row = evaluate(name, seed, args.frames, args.cache)
+            row = evaluate(
+                name,
+                seed,
+                args.frames,
+                args.cache,
+                args.demos,
+                refine=not args.no_refine,
+                reuse_vision=args.reuse_vision,
+                noise=args.noise,
+            )
             rows.append(row)
             j = f"{row['joints']}" + ("" if row["joints"] == row["expected"] else "!")
             print(

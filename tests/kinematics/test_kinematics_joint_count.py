@@ -229,3 +229,92 @@ def test_node_sliding_along_a_hinge_line_is_not_a_joint():
     an = analyse_traces(np.concatenate([traces, hinge], axis=1))
     assert an.count.n_joints == 1
     assert 5 in an.count.static.tolist()
+
+
+# --- the single-joint hypothesis a second joint must fail -------------------------------------
+
+
+def _sliding_door(seed, n=20, noise=0.008):
+    """A door (random hinge, 75 deg) seen through three skeleton nodes that slide along it: two
+    line ends on a hinge-parallel line, sliding +-5 cm along it, each seen in about half the
+    frames (two frames shared); and a node sliding radially from 0.35 to 0.2 m. 8 mm noise."""
+    rng = np.random.default_rng(seed)
+    a = unit(rng.normal(size=3))
+    e = unit(np.cross(a, rng.normal(size=3)))
+    o = rng.uniform(-1, 1, 3)
+    ang = np.radians(75 * 0.5 * (1 - np.cos(np.linspace(0, np.pi, n))))
+    r_slide = np.linspace(0.35, 0.2, n) + rng.uniform(-0.02, 0.02, n)
+    h_slide = rng.uniform(-0.05, 0.05, (n, 2))
+    tr = np.empty((n, 3, 3))
+    for f in range(n):
+        nodes = np.array(
+            [
+                o + (0.3 + h_slide[f, 0]) * a + 0.33 * e,
+                o + (-0.3 + h_slide[f, 1]) * a + 0.33 * e,
+                o + 0.05 * a + r_slide[f] * e,
+            ]
+        )
+        tr[f] = rotate_about_line(nodes, a, o, ang[f])
+    tr += rng.normal(scale=noise, size=tr.shape)
+    tr[11:, 0] = np.nan
+    tr[:9, 1] = np.nan
+    return tr, a
+
+
+def test_sliding_nodes_of_one_door_are_one_joint():
+    # peeling alone gives 2 joints on 8 of these 10 seeds (each short track's own circle has an
+    # axis several degrees off, under which the other line end seems to turn differently); one
+    # joint refitted on all tracks explains every node's angle
+    peeled = []
+    for seed in range(10):
+        traces, a = _sliding_door(seed)
+        peeled.append(analyse_traces(traces, one_joint_test=False).count.n_joints)
+        an = analyse_traces(traces)
+        assert an.count.n_joints == 1, seed
+        assert an.joints[0].type is JointType.REVOLUTE
+        # every node on the door's link (or left unexplained, never a link of its own)
+        assert set(an.links[0].tolist()) <= {0, 1, 2} and len(an.links[0]) >= 2
+        # the sliding nodes bias the axis (the cloud refinement corrects it); still the hinge
+        assert math.degrees(axis_angle_error(a, an.joints[0].axis)) < 25.0
+    assert sum(n > 1 for n in peeled) >= 6
+
+
+def _phone_like_chain(seed, n=20, noise=0.004):
+    """phone_arm-like chain: two parallel vertical hinges 0.36 m apart, joint 0 turning to 70 deg
+    in the first 60 % of the frames, joint 1 to 65 deg in the last 60 % (both move in the middle
+    fifth); nodes: one on axis 0, two on link 1, two on link 2. 4 mm noise."""
+    rng = np.random.default_rng(seed)
+    a = np.array([0.0, 0.0, 1.0])
+    o0 = rng.uniform(-1, 1, 3)
+    e = unit(np.r_[rng.normal(size=2), 0.0])
+    elbow = o0 + 0.36 * e
+    nodes = np.array([o0, o0 + 0.18 * e, elbow + 0.02 * a, elbow + 0.15 * e, elbow + 0.3 * e])
+    u = np.linspace(0, 1, n)
+    u0, u1 = np.clip(u / 0.6, 0, 1), np.clip((u - 0.4) / 0.6, 0, 1)
+    s0 = np.radians(70) * 0.5 * (1 - np.cos(np.pi * u0))
+    s1 = np.radians(65) * 0.5 * (1 - np.cos(np.pi * u1))
+    tr = np.empty((n, 5, 3))
+    for f in range(n):
+        q = nodes.copy()
+        q[3:] = rotate_about_line(q[3:], a, elbow, s1[f])
+        q[1:] = rotate_about_line(q[1:], a, o0, s0[f])
+        tr[f] = q
+    return tr + rng.normal(scale=noise, size=tr.shape), (a, o0), (a, elbow)
+
+
+def test_parallel_chain_fails_the_single_joint_test():
+    # parallel axes, motions overlapping in time: one joint refitted on all tracks finds a
+    # compromise axis about which every node's angle nearly follows one state, but the root
+    # link's node no longer stays on a circle about it, so the test never merges the chain.
+    # (Peeling itself finds one joint on seed 3 of these 8, the tip's circle explaining all:
+    # a known limit when both joints move over many of the same frames.)
+    found = []
+    for seed in range(8):
+        traces, (a0, o0), (a1, o1) = _phone_like_chain(seed)
+        an = analyse_traces(traces)
+        assert an.count.n_joints == analyse_traces(traces, one_joint_test=False).count.n_joints
+        found.append(an.count.n_joints)
+        if an.count.n_joints == 2:  # both vertical
+            for j in an.joints:
+                assert math.degrees(axis_angle_error(a0, j.axis)) < 10.0
+    assert found.count(2) >= 7

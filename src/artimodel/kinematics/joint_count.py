@@ -446,6 +446,143 @@ def _same_joint(
     return True
 
 
+def _follows_joint(
+    pts: NDArray,
+    joint: Joint,
+    joint_states: NDArray,
+    extent: float,
+    min_agreement: float,
+    max_state_rel: float,
+    min_overlap: float = 0.5,
+) -> bool:
+    """Does a track (``pts``, relative to ``joint``'s parent) move with ``joint``'s link, judged
+    under the joint itself rather than the track's own fit?
+
+    A node of the link follows the joint's state: its angle about the joint's axis line
+    (revolute) or its position along the slide (prismatic) equals the joint's state up to a
+    constant offset, whatever the node does along the link (a node sliding radially or along a
+    hinge keeps its angle; one sliding across a drawer keeps its slide position). The track's own
+    fit is not used: a node that slides along its link (a line end snapping from the middle of a
+    door to its edge) gives a poor circle, and the rule must not depend on it. Required:
+
+    * the frames the track shares with the joint cover at least ``min_overlap`` of the joint's
+      observed range (a track seen only while the joint rests says nothing about it);
+    * the track's states along the joint agree with the joint's in time
+      (:func:`motion_agreement` >= ``min_agreement``) and differ from them, after the median
+      offset, by at most ``max_state_rel`` of the shared range in 80 % of the shared frames (a
+      node of a child link, carried along and then moved by its own joint, departs from the
+      parent joint's state by the child joint's motion);
+    * for a revolute joint the node is far enough from the axis for its angle to mean something:
+      the shared range moves it by at least ``max_state_rel`` of the object's extent.
+
+    All tolerances are relative (to the joint's range, to the extent): scale-free.
+    """
+    s, w = _track_states(joint, pts)
+    if w == 0.0:
+        return False
+    js = np.asarray(joint_states, dtype=np.float64)
+    both = np.isfinite(s) & np.isfinite(js)
+    if both.sum() < 4:
+        return False
+    full = float(np.nanmax(js) - np.nanmin(js))
+    span = float(np.ptp(js[both]))
+    if full <= 0.0 or span < min_overlap * full:
+        return False
+    if joint.type is JointType.REVOLUTE and math.sqrt(w) * span < max_state_rel * extent:
+        return False
+    agree = motion_agreement(s, js)
+    if not (np.isfinite(agree) and agree >= min_agreement):
+        return False
+    d = s[both] - js[both]
+    d = np.abs(d - np.median(d))
+    return float(np.percentile(d, 80)) <= max_state_rel * span
+
+
+def _one_joint_explains(
+    t: NDArray,
+    joints: list[Joint],
+    fits: list[JointFit],
+    links: list[NDArray],
+    parents: list[int],
+    extent: float,
+    min_agreement: float,
+    max_state_rel: float,
+    combine_tracks: bool,
+) -> tuple[Joint, NDArray, NDArray, JointFit] | None:
+    """The single-joint hypothesis a second joint must fail.
+
+    Peeling judges one track at a time, each against its own fit; a node that slides along its
+    link (several cm from frame to frame, or a line end that snaps from the middle of a door to
+    its edge) gives a poor fit of its own, and a joint fitted on a short track has an axis a few
+    degrees off, under which another node of the same link at the far end of the axis appears to
+    turn differently. So before more than one joint is accepted, the whole node set is tested:
+    starting from each root joint found, one joint (same type) is refitted on the tracks of
+    *every* link (one axis line shared by all, :func:`_refine_multi`), its states taken as the
+    weighted average over the tracks (:func:`_link_states`), and every track is checked to follow
+    it (:func:`_follows_joint`: the track's angle or slide position equals the joint's state up to
+    an offset, within ``max_state_rel`` of the range in 80 % of the frames, and agrees with it in
+    time). Sliding along the link does not change a node's angle about a hinge (radial or axial
+    slide) nor its position along a drawer's slide (slide across it), so a single joint passes;
+    a node of a second link departs from the first joint's state by the second joint's motion,
+    so a real chain fails. Returns ``(joint, states, members, fit)`` when one joint explains
+    every track, else None. Tolerances are relative, as everywhere here.
+    """
+    members = np.unique(np.concatenate(links)).astype(np.int64)
+    tracks = [t[:, m] for m in members]
+    for k, jk in enumerate(joints):
+        if parents[k] != -1 or jk.type is JointType.RIGID:
+            continue
+        cand = Joint(
+            jk.type,
+            jk.axis,
+            jk.origin,
+            jk.lower,
+            jk.upper,
+            name=jk.name,
+            parent=-1,
+            reference_point=jk.reference_point,
+        )
+        if combine_tracks:
+            cand = _refine_multi(cand, tracks, fits[k].noise_m)
+            cand.name, cand.parent = jk.name, -1
+        order = [int(np.flatnonzero(members == links[k][0])[0])]
+        order += [i for i in range(len(members)) if i != order[0]]
+        s = _link_states(cand, [tracks[i] for i in order])
+        if not np.isfinite(s).any():
+            continue
+        s = _finish_states(cand, s)
+        # the joint refitted on every track must still explain the track that gave the root
+        # joint as a joint does in peeling (a compromise axis between the two axes of a chain
+        # makes every node's angle follow one state, but not the nodes' circles)
+        if _path_score_under(cand, tracks[order[0]], fits[k].travel_m) > max_state_rel:
+            continue
+        if all(
+            _follows_joint(p, cand, s, extent, min_agreement, max_state_rel, min_overlap=0.25)
+            for p in tracks
+        ):
+            rep = members[order[0]]
+            return cand, s, np.r_[rep, np.delete(members, order[0])].astype(np.int64), fits[k]
+    return None
+
+
+def _path_score_under(joint: Joint, pts: NDArray, travel_m: float, keep: float = 0.8) -> float:
+    """:func:`path_score` of a track under a given joint axis (its own circle about the axis line,
+    radius and height the medians of the track's, or its own line along the slide)."""
+    q = pts[np.all(np.isfinite(pts), axis=1)]
+    if len(q) < 3 or travel_m <= 0.0:
+        return math.inf
+    if joint.type is JointType.REVOLUTE:
+        rel = q - joint.origin
+        h = rel @ joint.axis
+        rad = np.linalg.norm(rel - np.outer(h, joint.axis), axis=1)
+        d = np.sqrt((h - np.median(h)) ** 2 + (rad - np.median(rad)) ** 2)
+    else:
+        rel = q - np.median(q, axis=0)
+        d = np.linalg.norm(rel - np.outer(rel @ joint.axis, joint.axis), axis=1)
+    d = np.sort(d)[: max(3, int(math.ceil(keep * len(d))))]
+    return float(np.sqrt(np.mean(d**2))) / travel_m
+
+
 def _link_states(joint: Joint, tracks: list[NDArray]) -> NDArray:
     """Joint state per frame, weighted average over the link's tracks (``tracks[0]`` the
     representative, which fixes the zero; each other track offset to agree with it)."""
@@ -574,6 +711,7 @@ def analyse_traces(
     merge_angle_deg: float = 10.0,
     merge_line_rel: float = 0.1,
     merge_agreement: float = 0.6,
+    one_joint_test: bool = True,
     **fit_kwargs: Any,
 ) -> TraceAnalysis:
     """Count, order and fit the joints of an object from its node traces (hierarchical analysis).
@@ -639,6 +777,9 @@ def analyse_traces(
         Largest distance between the axis lines (revolute), relative to the extent, for that.
     merge_agreement : float
         Smallest :func:`motion_agreement` of the track's states with the joint's states for that.
+    one_joint_test : bool
+        Before more than one joint is returned, test whether one joint moves every track of the
+        links found (:func:`_one_joint_explains`); if so, that one joint is returned.
     **fit_kwargs
         Passed to ``fit_joint``.
 
@@ -792,6 +933,24 @@ def analyse_traces(
         parents.append(parent)
         states = np.column_stack([states, s])
         remaining = [k for k in remaining if k not in members]
+    # one joint for every moving track? (the test a second joint must fail)
+    single_joint_test = None
+    if len(joints) > 1 and one_joint_test:
+        single_joint_test = _one_joint_explains(
+            t,
+            joints,
+            fits,
+            links,
+            parents,
+            extent,
+            merge_agreement,
+            max_rel_residual,
+            combine_tracks,
+        )
+        if single_joint_test is not None:
+            joint, s, members, fit = single_joint_test
+            joints, fits, links, parents = [joint], [fit], [members], [-1]
+            states = s[:, None]
     # eq. (3) with the most static well-observed track as the base (the paper's node near the base)
     base = int(idx[np.nanargmin(motion[idx])])
     dif = dif_cost(t, base=base)

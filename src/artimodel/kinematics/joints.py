@@ -33,6 +33,14 @@ Two methods:
       as much, so the motion is physically a slide and the simpler prismatic model is kept. The rule
       is scale-free (an angle); on Sturm's 30 tracks the drawers sweep 1.8-6.7 degrees and the doors
       and dishwasher 57-102 degrees.
+    * **A bow the noise cannot make.** Skeleton-node traces are noisy (white noise of 1-2 cm from
+      frame to frame, nodes sliding along their link) and short (20 frames): a circle with a
+      sweep just above ``min_sweep_deg`` can still win BIC on a straight slide. A circle is kept
+      only when its sagitta (largest deviation from its chord, ``r (1 - cos(sweep / 2))``) exceeds
+      ``SAGITTA_NOISE_RATIO`` (2) times the white noise of one sample: a smaller bow is within
+      what noise draws, so the simpler prismatic model is kept. Scale-free (a ratio of lengths);
+      every door bows by decimetres against millimetres to centimetres of noise (a 0.6 m door
+      sweeping 80 deg: 14 cm), a simulated drawer's node trace by 1.3 cm against 1.5 cm.
 
 Both return a :class:`JointFit` whose ``joint`` is a :class:`artimodel.types.Joint`:
 ``reference_point`` is the first sample (projected onto the fitted model), the axis sign makes the
@@ -71,6 +79,10 @@ METHODS = ("bic", "paper")
 MAX_FIT_SAMPLES = 1500
 #: Samples of the least-squares circle refinement.
 MAX_REFINE_SAMPLES = 500
+
+#: A circle must bow from its chord (sagitta ``r (1 - cos(sweep / 2))``) by more than this many
+#: times the white noise of one sample to be called revolute (see the module docstring).
+SAGITTA_NOISE_RATIO = 2.0
 
 #: Free parameters of each model (the per-sample latent configuration is not counted, as Sturm).
 N_PARAMS = {"rigid": 3, "prismatic": 4, "revolute": 6}
@@ -585,7 +597,18 @@ def _fit_bic(
         # the better of the moving models
         best = "prismatic" if bic["prismatic"] <= bic["revolute"] else "revolute"
         reason = f"motion is significant; {best} has the lower BIC of the moving models"
-    if best == "revolute" and sweep < math.radians(min_sweep_deg):
+    sagitta = math.nan
+    if fits["revolute"] is not None and np.isfinite(sweep):
+        sagitta = float(fits["revolute"]["radius"]) * (1.0 - math.cos(min(sweep, math.pi) / 2.0))
+        models["revolute"]["sagitta_m"] = sagitta
+    if best == "revolute" and sagitta < SAGITTA_NOISE_RATIO * sigma_white:
+        best = "prismatic"
+        reason = (
+            f"circle wins BIC but bows only {sagitta * 1e3:.1f} mm from its chord, less than "
+            f"{SAGITTA_NOISE_RATIO:g} x the noise {sigma_white * 1e3:.1f} mm of one sample: a "
+            "curvature the noise can make, so the simpler slide is kept"
+        )
+    elif best == "revolute" and sweep < math.radians(min_sweep_deg):
         best = "prismatic"
         reason = (
             f"circle wins BIC but sweeps only {math.degrees(sweep):.1f} deg < min_sweep_deg "
