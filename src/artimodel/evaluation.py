@@ -391,6 +391,7 @@ def _median(x: list[float]) -> float:
 def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dict[str, Any]:
     """Aggregate per-case results into the suite's figures of merit."""
     types, axes, pos, trace_axes, st_deg, st_mm, execs = [], [], [], [], [], [], []
+    lim_deg, lim_mm = [], []
     force_ratio, force_moving = [], []
     count_ok, vision_count_ok = [], []
     for r in results:
@@ -405,6 +406,8 @@ def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dic
                 axes.append(j["axis_deg"])
             if "position_mm" in j:
                 pos.append(j["position_mm"])
+            if "limit_error" in j:
+                (lim_deg if j.get("limit_unit") == "deg" else lim_mm).append(j["limit_error"])
         if "trace_joint" in r:
             trace_axes.append(r["trace_joint"]["axis_deg"])
         units = ["rad" if j.get("true_type") == "revolute" else "m" for j in r["joints"]]
@@ -427,6 +430,10 @@ def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dic
         "axis_deg_max": float(max(axes)) if axes else math.nan,
         "trace_axis_deg_median": _median(trace_axes),
         "position_mm_median": _median(pos),
+        "limit_deg_median": _median(lim_deg),
+        "limit_deg_max": float(max(lim_deg)) if lim_deg else math.nan,
+        "limit_mm_median": _median(lim_mm),
+        "limit_mm_max": float(max(lim_mm)) if lim_mm else math.nan,
         "state_deg_median": _median(st_deg),
         "state_mm_median": _median(st_mm),
         "force_rmse_ratio_median": _median(force_ratio),
@@ -485,6 +492,8 @@ def format_table(per_object: dict[str, dict[str, Any]], overall: dict[str, Any])
         ("axis deg", "axis_deg_median", "{:.3f}"),
         ("vision axis deg", "trace_axis_deg_median", "{:.2f}"),
         ("pos mm", "position_mm_median", "{:.2f}"),
+        ("limit deg", "limit_deg_median", "{:.2f}"),
+        ("limit mm", "limit_mm_median", "{:.1f}"),
         ("state deg", "state_deg_median", "{:.2f}"),
         ("state mm", "state_mm_median", "{:.1f}"),
         ("force rmse/peak", "force_rmse_ratio_median", "{:.1%}"),

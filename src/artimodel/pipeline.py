@@ -66,6 +66,10 @@ class BuildParams:
         Refine the joints found on the skeleton node traces on the object clouds themselves
         (``kinematics.refine``: the moving link is rigid, while skeleton nodes slide along it),
         single joints only. They are the model's joints when there are no demonstrations.
+    hand_slip : bool
+        Refit the demonstrated joint's axis with a hand drift per demonstration that is linear
+        in time (``kinematics.slip``): a grasp sliding along a door's handle tilts a plane fitted
+        to the handle path by up to a few degrees.
     max_path_score : float
         One joint "explains" the demonstrations when the RMS deviation of all their handle samples
         from it is at most this fraction of the travel; then node traces that suggest several
@@ -83,6 +87,7 @@ class BuildParams:
     learn_force: bool = True
     force_velocity_input: bool = True
     refine_trace_joints: bool = True
+    hand_slip: bool = True
     max_path_score: float = 0.08
     random_state: int = 0
 
@@ -258,6 +263,7 @@ def build_model(
         make_state_reference,
         path_score,
         refine_joints_from_clouds,
+        refit_for_hand_slip,
         track_nodes,
     )
 
@@ -362,6 +368,14 @@ def build_model(
                 "of their travel, but the node traces show no second moving link"
             )
         joints = [rep.demo_fit.joint]
+        if params.hand_slip:
+            joints[0], slip = refit_for_hand_slip(joints[0], [d.position for d in demos])
+            if slip["n_demos_used"]:
+                rep.notes.append(
+                    f"axis refitted for the hand sliding along the handle ({slip['n_demos_used']} "
+                    f"demonstrations): turned by {slip['axis_change_deg']:.2f} deg, residual "
+                    f"{1e3 * slip['rms_before_m']:.2f} -> {1e3 * slip['rms_after_m']:.2f} mm"
+                )
         if not joints[0].name:
             joints[0].name = "joint_0"
     elif rep.trace_joints:

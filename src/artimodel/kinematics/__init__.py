@@ -19,6 +19,7 @@ from .joints import (
     paper_type_rule,
 )
 from .refine import RefineInfo, refine_joints_from_clouds
+from .slip import refit_for_hand_slip
 from .state import estimate_joint_state, make_state_reference, pose_points, states_at_times
 from .tracking import default_gate, track_nodes
 
@@ -38,6 +39,7 @@ __all__ = [
     "paper_type_rule",
     "RefineInfo",
     "refine_joints_from_clouds",
+    "refit_for_hand_slip",
     "estimate_joint_state",
     "make_state_reference",
     "pose_points",
