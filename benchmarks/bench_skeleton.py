@@ -1,18 +1,20 @@
 """Speed of the vision pipeline (paper section 2.1) on one core.
 
     .venv/bin/python benchmarks/bench_skeleton.py [--repeats 7] [--quick] [--frames-only]
-        [--self-filter SEEDS] [--accuracy SEEDS]
+        [--self-filter SEEDS] [--accuracy SEEDS] [--agreement CACHE [--objects ..] [--seeds ..]]
 
 Prints, for object clouds of 5k, 20k and 50k points (a synthetic L of 2 cm tubes and the 1.0 x
 0.9 m door plate, Kinect noise), the median time of each stage of ``extract_skeleton``, then the
 whole frame from depth PNG to topology (read PNG, back-projection, voxel grid, robot self-filter,
-RANSAC planes, clustering, skeleton; the segmentation's stages from ``ObjectCloud.timings``) on a
+RANSAC planes, clustering, skeleton; the segmentation's stages from ``ObjectCloud.timings``), for
+both segmentation methods of ``object_cloud_from_depth`` ('image', the default, and 'points'), on a
 synthetic scene and, when PyBullet is installed, on a simulated car_door / phone_arm frame with
 the arm in view. Times are medians of ``--repeats`` runs;
 "cpu" is process time (what one core spends: robust to other load on the machine), "wall" the
 elapsed time. The anchor is numpy sorting 1e6 floats, measured in the same run, so runs on
 different machines compare as ratios. If pc-skeletor is importable its time on the same 5k cloud is
-printed with the ratio.
+printed with the ratio. ``--agreement CACHE`` compares the two segmentation methods on the
+cached simulated recordings of ``benchmarks/eval_vision_sim.py --cache CACHE``.
 """
 
 from __future__ import annotations
@@ -34,6 +36,8 @@ import numpy as np  # noqa: E402
 from artimodel.io import depth_from_units, depth_to_units, read_depth_png, write_depth_png  # noqa: E402
 from artimodel.vision import extract_skeleton, object_cloud_from_depth  # noqa: E402
 from artimodel.vision import synthetic as sy  # noqa: E402
+
+AGREEMENT_OBJECTS = ("car_door", "cabinet_door", "dishwasher", "drawer", "tap", "phone_arm")
 
 
 def _median_times(fn, repeats: int) -> tuple[float, float, object]:
@@ -114,12 +118,26 @@ def _stage_table(kind: str, sizes, repeats: int, anchor: float) -> None:
     return pts
 
 
+SEG_STAGES = {
+    # column: (ObjectCloud.timings key of the image path, of the points path)
+    "samples": ("voxels", "voxels"),
+    "robot": ("robot_filter", "robot_filter"),
+    "planes": ("planes", "planes"),
+    "clust": ("clusters", "clusters"),
+    "full-res": ("full_resolution", None),
+}
+
+
 def _frame_rows(repeats: int, anchor: float) -> None:
-    print(f"\nwhole frame, depth PNG -> topology (median of {repeats}), ms cpu")
     print(
-        f"{'frame':<28} {'n_obj':>6} {'read+pts':>9} {'segment':>8} {'(voxels':>8} {'robot':>6} "
-        f"{'planes':>6} {'clust)':>6} {'skeleton':>9} {'total cpu':>9} {'wall':>7} "
-        f"{'x anchor':>8}  result"
+        f"\nwhole frame, depth PNG -> topology (median of {repeats}), ms cpu; segmentation by "
+        "method: 'image' (default: decided on a strided sample of the organised image) and "
+        "'points' (the voxel-grid path on every pixel); per-stage columns are ObjectCloud.timings"
+    )
+    print(
+        f"{'frame':<22} {'method':<6} {'n_obj':>6} {'read':>5} "
+        + " ".join(f"{c:>8}" for c in SEG_STAGES)
+        + f" {'segment':>8} {'skeleton':>8} {'frame':>6} {'wall':>6} {'x anchor':>8}  result"
     )
     frames = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -131,7 +149,7 @@ def _frame_rows(repeats: int, anchor: float) -> None:
         )
         png = Path(tmp) / "synthetic.png"
         write_depth_png(png, depth_to_units(depth))
-        frames.append(("synthetic L + floor + wall", png, intr, cam, None))
+        frames.append(("synthetic L+floor+wall", png, intr, cam, None))
         try:
             from artimodel.sim import render_frame
             from artimodel.vision import RobotPose
@@ -141,7 +159,7 @@ def _frame_rows(repeats: int, anchor: float) -> None:
                 p = Path(tmp) / f"{name}.png"
                 write_depth_png(p, depth_to_units(d))
                 robot = RobotPose.from_meta({"urdf": "kuka_iiwa/model.urdf"}, q)
-                frames.append((f"sim {name} (arm filtered)", p, intr_s, T, robot))
+                frames.append((f"sim {name} (arm)", p, intr_s, T, robot))
         except Exception as exc:  # noqa: BLE001 - the simulator is optional here
             print(f"  (simulated frames skipped: {type(exc).__name__}: {exc})")
         for label, p, intr_f, T, robot in frames:
@@ -149,38 +167,129 @@ def _frame_rows(repeats: int, anchor: float) -> None:
             def read(p=p, intr_f=intr_f):
                 return depth_from_units(read_depth_png(p), intr_f.depth_scale)
 
-            def seg(depth_m, intr_f=intr_f, T=T, robot=robot):
-                return object_cloud_from_depth(depth_m, intr_f, T, robot=robot)
-
             c_read, _, depth_m = _median_times(read, repeats)
-            stage_runs = []
+            for method in ("image", "points"):
 
-            def seg_once(d=depth_m, runs=stage_runs):
-                out = seg(d)
-                runs.append(getattr(out, "timings", {}))
-                return out
+                def seg(d, intr_f=intr_f, T=T, robot=robot, method=method):
+                    return object_cloud_from_depth(d, intr_f, T, robot=robot, method=method)
 
-            c_seg, _, cloud = _median_times(seg_once, repeats)
-            st = {
-                k: float(np.median([r.get(k, np.nan) for r in stage_runs[1:]]))
-                for k in ("voxels", "robot_filter", "planes", "clusters")
-            }
-            c_sk, _, res = _median_times(
-                lambda c=cloud, T=T: extract_skeleton(
-                    c.points, base_normal=c.base_normal, view_point=np.asarray(T)[:3, 3]
-                ),
-                repeats,
-            )
-            c_all, w_all, _ = _median_times(lambda: extract_skeleton(seg(read()).points), repeats)
-            sk = res.skeleton
+                stage_runs = []
+
+                def seg_once(d=depth_m, runs=stage_runs, seg=seg):
+                    out = seg(d)
+                    runs.append(out.timings)
+                    return out
+
+                c_seg, _, cloud = _median_times(seg_once, repeats)
+                k = 0 if method == "image" else 1
+                st = {
+                    col: (
+                        float(np.median([r.get(keys[k], np.nan) for r in stage_runs[1:]]))
+                        if keys[k]
+                        else np.nan
+                    )
+                    for col, keys in SEG_STAGES.items()
+                }
+                vp = np.asarray(T)[:3, 3]
+                c_sk, _, res = _median_times(
+                    lambda c=cloud, vp=vp: extract_skeleton(
+                        c.points, base_normal=c.base_normal, view_point=vp
+                    ),
+                    repeats,
+                )
+
+                def whole(seg=seg, vp=vp):
+                    c = seg(read())
+                    return extract_skeleton(c.points, base_normal=c.base_normal, view_point=vp)
+
+                c_all, w_all, _ = _median_times(whole, repeats)
+                sk = res.skeleton
+                cells = " ".join(
+                    f"{'-':>8}" if np.isnan(v) else f"{1e3 * v:>8.1f}" for v in st.values()
+                )
+                print(
+                    f"{label:<22} {method:<6} {len(cloud.points):>6} {1e3 * c_read:>5.1f} "
+                    f"{cells} {1e3 * c_seg:>8.1f} {1e3 * c_sk:>8.1f} {1e3 * c_all:>6.1f} "
+                    f"{1e3 * w_all:>6.1f} {c_all / anchor:>8.2f}  {len(sk.lines)} lines "
+                    f"{sk.n_roots} roots {sk.n_links} links"
+                )
+
+
+def _agreement(cache: str, objects: list[str], seeds: list[int]) -> None:
+    """The image path against the points path on cached simulated recordings: Jaccard index of
+    the kept object pixels, robot pixels, and whether the skeleton topology is the same."""
+    from artimodel.errors import VisionError
+    from artimodel.io.recording import load_recording
+    from artimodel.pipeline import robot_pose_for_frame
+
+    print(
+        f"\nagreement of method='image' with method='points' on {cache} "
+        "(Jaccard index of the object pixels; topology = lines/roots/links of extract_skeleton)"
+    )
+    print(
+        f"{'recording':<22} {'frames':>6} {'J min':>6} {'J med':>6} {'>=0.98':>7} "
+        f"{'robot J':>7} {'same topo':>9} {'errors':>6} {'ms image':>8} {'ms points':>9}"
+    )
+    allj, alltopo, alln = [], 0, 0
+    for obj in objects:
+        for seed in seeds:
+            path = Path(cache) / f"{obj}_s{seed}_f20"
+            if not path.exists():
+                print(f"{path.name:<22} (not cached: run eval_vision_sim.py --cache {cache})")
+                continue
+            rec = load_recording(path)
+            T = rec.meta.T_cam2world
+            js, rj, same, errs, ti, tp = [], [], 0, 0, [], []
+            for i in range(rec.n_frames):
+                d = rec.depth(i)
+                robot = robot_pose_for_frame(rec, i)
+                out = {}
+                for method, times in (("image", ti), ("points", tp)):
+                    c0 = time.process_time()
+                    try:
+                        out[method] = object_cloud_from_depth(
+                            d, rec.intrinsics, T, robot=robot, method=method
+                        )
+                    except VisionError:
+                        out[method] = None
+                    times.append(time.process_time() - c0)
+                a, b = out["image"], out["points"]
+                if a is None or b is None:
+                    errs += (a is None) != (b is None)
+                    continue
+                inter = np.count_nonzero(a.input_mask & b.input_mask)
+                js.append(inter / max(np.count_nonzero(a.input_mask | b.input_mask), 1))
+                inter = np.count_nonzero(a.robot_mask & b.robot_mask)
+                rj.append(inter / max(np.count_nonzero(a.robot_mask | b.robot_mask), 1))
+                topo = []
+                for c in (a, b):
+                    try:
+                        sk = extract_skeleton(
+                            c.points, base_normal=c.base_normal, view_point=T[:3, 3]
+                        ).skeleton
+                        topo.append((len(sk.lines), sk.n_roots, sk.n_links))
+                    except VisionError:
+                        topo.append(None)
+                same += topo[0] == topo[1]
+            if not js:
+                continue
+            js_a = np.array(js)
+            allj += js
+            alltopo += same
+            alln += len(js)
             print(
-                f"{label:<28} {len(cloud.points):>6} {1e3 * c_read:>9.1f} {1e3 * c_seg:>8.1f} "
-                f"{1e3 * st['voxels']:>8.1f} {1e3 * st['robot_filter']:>6.1f} "
-                f"{1e3 * st['planes']:>6.1f} {1e3 * st['clusters']:>6.1f} "
-                f"{1e3 * c_sk:>9.1f} {1e3 * c_all:>9.1f} {1e3 * w_all:>7.1f} "
-                f"{c_all / anchor:>8.2f}  {len(sk.lines)} lines {sk.n_roots} roots "
-                f"{sk.n_links} links"
+                f"{path.name:<22} {len(js):>6} {js_a.min():>6.3f} {np.median(js_a):>6.3f} "
+                f"{int((js_a >= 0.98).sum()):>3}/{len(js):<3} {np.median(rj):>7.3f} "
+                f"{same:>4}/{len(js):<4} {errs:>6} {1e3 * np.median(ti):>8.1f} "
+                f"{1e3 * np.median(tp):>9.1f}"
             )
+    if allj:
+        j = np.array(allj)
+        print(
+            f"{'all':<22} {len(j):>6} {j.min():>6.3f} {np.median(j):>6.3f} "
+            f"{int((j >= 0.98).sum()):>3}/{len(j):<3} {'':>7} {alltopo:>4}/{alln:<4}  "
+            f"mean J {j.mean():.4f}"
+        )
 
 
 def _accuracy(seeds: int) -> None:
@@ -257,7 +366,8 @@ def _accuracy(seeds: int) -> None:
 
 
 def _self_filter(seeds: int) -> None:
-    """Self-filter against the simulator's mask: robot points removed, object points lost."""
+    """Self-filter against the simulator's mask: robot points removed, object points lost (the
+    points path with and without the camera as view point, and the image path)."""
     try:
         from artimodel.geometry import points_from_depth
         from artimodel.sim import BUILTIN_OBJECTS, make_world, render_frame
@@ -271,7 +381,7 @@ def _self_filter(seeds: int) -> None:
     )
     print(
         f"{'object':<14} {'state':>5} {'seed':>4} {'robot removed %':>16} {'object lost %':>14} "
-        f"{'lost, no view_point %':>22}"
+        f"{'lost, no view_point %':>22} {'image: removed %':>16} {'lost %':>7}"
     )
     for name in BUILTIN_OBJECTS:
         world = make_world(name, None, None)
@@ -285,11 +395,14 @@ def _self_filter(seeds: int) -> None:
                 robot = RobotPose.from_meta({"urdf": "kuka_iiwa/model.urdf"}, q)
                 c = object_cloud_from_points(pts, robot=robot, view_point=T[:3, 3])
                 iso = object_cloud_from_points(pts, robot=robot)
+                img = object_cloud_from_depth(depth, intr, T, robot=robot, method="image")
                 rob, obj = lab == 1, lab >= 10
                 print(
                     f"{name:<14} {frac:>5.1f} {seed:>4} {100 * c.robot_mask[rob].mean():>16.2f} "
                     f"{100 * c.robot_mask[obj].mean():>14.2f} "
-                    f"{100 * iso.robot_mask[obj].mean():>22.2f}"
+                    f"{100 * iso.robot_mask[obj].mean():>22.2f} "
+                    f"{100 * img.robot_mask[rob].mean():>16.2f} "
+                    f"{100 * img.robot_mask[obj].mean():>7.2f}"
                 )
 
 
@@ -310,6 +423,15 @@ def main() -> None:
         help="only the whole-frame table (depth PNG -> topology)",
     )
     ap.add_argument(
+        "--agreement",
+        metavar="CACHE",
+        default="",
+        help="only the agreement of the image and points segmentation on the cached recordings "
+        "of benchmarks/eval_vision_sim.py in CACHE (e.g. /tmp/eval_vision_sim)",
+    )
+    ap.add_argument("--objects", nargs="+", default=list(AGREEMENT_OBJECTS))
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    ap.add_argument(
         "--accuracy",
         type=int,
         default=0,
@@ -325,6 +447,9 @@ def main() -> None:
         f"on {os.cpu_count()} cores; BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}"
     )
     sizes = [5000] if args.quick else [5000, 20000, 50000]
+    if args.agreement:
+        _agreement(args.agreement, args.objects, args.seeds)
+        return
     if args.self_filter:
         _self_filter(args.self_filter)
         return

@@ -53,7 +53,7 @@ def test_object_extracted_from_floor_and_wall(scene):
 
 def test_object_cloud_from_depth_same_as_points(scene):
     _, pts, depth, intr = scene
-    a = object_cloud_from_depth(depth, intr, CAM)
+    a = object_cloud_from_depth(depth, intr, CAM, method="points")
     b = object_cloud_from_points(pts)
     assert a.points.shape == b.points.shape
     assert np.allclose(a.points, b.points, atol=1e-12)

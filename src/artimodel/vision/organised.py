@@ -1,0 +1,590 @@
+"""Depth image to object cloud on the organised image (the fast path of
+:func:`artimodel.vision.object_cloud_from_depth`).
+
+The same stages as :func:`artimodel.vision.object_cloud_from_points` (robot self-filter, RANSAC
+background planes, Euclidean clustering with the robot as a bridge, occlusion pieces), decided on
+a strided sample of the image instead of a voxel grid of every pixel, and then carried back to
+full resolution:
+
+1. **Samples.** One pixel per cell of ``s`` x ``s`` pixels (its first pixel with depth, so that
+   sparse returns keep their samples as they keep their voxels), ``s`` the stride whose footprint
+   at ``Z_REF_M`` (1.5 m) is half a voxel (2 for a Kinect at 1 cm voxels: 5 mm apart at 1.5 m,
+   twice as fine as the voxel grid, so thin parts survive). A sample stands for
+   ``n min(1, 3 (z / (f voxel_m))^2)`` voxels (``n`` pixels with depth in its cell, each filling
+   the voxels of its footprint, ``VOXELS_PER_FOOTPRINT``, at most one), so that every threshold
+   counted in voxels (``min_plane_points``, ``min_plane_fraction``, ``min_cluster_points``,
+   ``min_piece_fraction``) and RANSAC's sampling weigh the scene as the voxel grid does (a voxel
+   holds ~30 pixels at 1 m, ~1 at 5 m).
+2. **Self-filter** on the samples inside the image rectangle and depth range of some link's
+   padded box.
+3. **Planes**: the loop of the points path; RANSAC draws, scores and refits on every other
+   sample (by weight), the removal and the patch widths use all samples.
+4. **Clustering**: connected components of the image grid, samples linked to their 8 neighbours
+   when closer than ``cluster_tolerance_m`` in 3-D (or through the full-resolution pixel between
+   them), then the fragments joined through their border samples closer than
+   ``cluster_tolerance_m + voxel_m / 2`` (the distance at which the points path's voxels link;
+   :func:`_grid_clusters`); robot samples not on a background plane take part as bridges.
+5. **Full resolution**: a pixel near a kept sample joins the sample nearest to it in 3-D among
+   the 4 samples around it (else the 12 around those: its voxel) and is kept when that sample is
+   kept and it is within ``cluster_tolerance_m`` of it; pixels near the robot's samples are
+   tested by the self-filter one by one (the grasp, where object and arm touch, is decided per
+   pixel as in the points path).
+
+``ObjectCloud.robot_mask`` is exact (per pixel) near the object and the robot's samples, and the
+cell's sample decision elsewhere; ``n_voxels`` / ``n_robot_removed`` count samples.
+
+Measured against the points path (``benchmarks/bench_skeleton.py --agreement
+/tmp/eval_vision_sim``, 226 simulated frames of six objects with the arm in view, seeds 0-1):
+Jaccard index of the object pixels median 0.9995, minimum 0.94, >= 0.98 in 206 frames; the same
+skeleton topology in 201 (the points path with another RANSAC seed: see the report of issue 3).
+Speed (``--frames-only``): segmentation about 2x faster (car_door 40 vs 80 ms CPU under load).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from ..errors import VisionError
+from ..geometry import fit_plane
+from ..types import Intrinsics
+from .robot_filter import GRID_PAD_M, _links, _world_boxes, robot_point_mask
+from .robot_model import RobotPose
+
+__all__ = ["Z_REF_M", "sample_stride", "object_cloud_organised"]
+
+#: Range [m] at which the sample stride spans half a voxel.
+Z_REF_M = 1.5
+
+#: Voxels a noisy surface fills per voxel-area of its footprint (depth noise spreads it over more
+#: than one voxel layer, slanted surfaces cross more voxels): 2.5-4 measured on simulated Kinect
+#: frames of the six built-in objects at 1.6-2.2 m (object voxels / summed sample footprints).
+VOXELS_PER_FOOTPRINT = 3.0
+
+
+def sample_stride(voxel_m: float, intrinsics: Intrinsics) -> int:
+    """Pixel stride of the samples: half a voxel at ``Z_REF_M``, at least 1."""
+    f = 0.5 * (intrinsics.fx + intrinsics.fy)
+    return max(1, int(round(voxel_m * f / (2.0 * Z_REF_M))))
+
+
+def _back_project(rows, cols, z, intr: Intrinsics, T: NDArray) -> NDArray[np.float64]:
+    """World points of pixels (rows, cols) with depth z, shape (n, 3)."""
+    x = (cols - intr.cx) * (z / intr.fx)
+    y = (rows - intr.cy) * (z / intr.fy)
+    out = np.empty((len(z), 3))
+    for k in range(3):
+        out[:, k] = T[k, 0] * x + T[k, 1] * y + T[k, 2] * z + T[k, 3]
+    return out
+
+
+def _weighted_ransac(
+    points: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    distance_m: float,
+    n_iterations: int,
+    rng: np.random.Generator,
+    max_score_points: int = 2000,
+    max_fit_points: int = 10000,
+) -> tuple[NDArray[np.float64], float, NDArray[np.bool_]]:
+    """RANSAC plane as :func:`artimodel.vision.ransac_plane`, samples drawn by their weight."""
+    n = len(points)
+    cw = np.cumsum(weights)
+    total = cw[-1]
+    if n <= max_score_points:
+        sub, sw = points, weights
+    else:
+        sub = points[np.minimum(np.searchsorted(cw, rng.random(max_score_points) * total), n - 1)]
+        sw = None
+    tri = points[np.minimum(np.searchsorted(cw, rng.random((n_iterations, 3)) * total), n - 1)]
+    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ln = np.linalg.norm(nrm, axis=1)
+    ok = ln > 1e-12
+    nrm, tri = nrm[ok] / ln[ok, None], tri[ok]
+    if len(nrm) == 0:
+        return np.array([0.0, 0.0, 1.0]), 0.0, np.zeros(n, dtype=bool)
+    d = -np.einsum("ij,ij->i", nrm, tri[:, 0])
+    # scores in float32 (residuals of a few cm against 2 cm: exact enough, 1.7x faster)
+    res = sub.astype(np.float32) @ nrm.T.astype(np.float32)
+    res += d.astype(np.float32)
+    np.abs(res, out=res)
+    inl = res <= np.float32(distance_m)
+    score = np.count_nonzero(inl, axis=0) if sw is None else sw.astype(np.float32) @ inl
+    best = int(np.argmax(score))
+    normal, off = nrm[best], d[best]
+    step = max(1, n // (4 * max_fit_points))
+    spread = points[::step] if step > 1 else points
+    for _ in range(2):
+        sel = np.flatnonzero(np.abs(spread @ normal + off) <= distance_m)
+        if len(sel) < 3:
+            break
+        if len(sel) > max_fit_points:
+            sel = sel[:: -(-len(sel) // max_fit_points)]
+        normal, c = fit_plane(spread[sel])
+        off = -float(normal @ c)
+    return normal, float(off), np.abs(points @ normal + off) <= distance_m
+
+
+def _robot_candidates(
+    robot: RobotPose, T: NDArray, intr: Intrinsics, zc: NDArray[np.float64], s: int
+) -> NDArray[np.bool_]:
+    """Samples (grid ``zc`` of their depths, 0 = none; stride ``s``) inside the image rectangle
+    of some link's padded world box and within its depth range, shape ``zc.shape`` bool (every
+    sample when a box reaches behind the camera)."""
+    links = _links(robot.model)
+    shape = zc.shape
+    out = np.zeros(shape, dtype=bool)
+    if not links:
+        return out
+    Ts = robot.model.link_transforms(robot.joint_positions, robot.T_base2world)
+    R, t = T[:3, :3], T[:3, 3]
+    for blo, bhi in _world_boxes(links, Ts):
+        lo, hi = blo - GRID_PAD_M, bhi + GRID_PAD_M
+        corners = np.array(
+            [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+        )
+        cam = (corners - t) @ R  # world -> camera
+        if np.any(cam[:, 2] <= 0.05):
+            out[:] = True
+            return out
+        u = cam[:, 0] / cam[:, 2] * intr.fx + intr.cx
+        v = cam[:, 1] / cam[:, 2] * intr.fy + intr.cy
+        c0, c1 = int(np.floor(u.min())) - 1, int(np.ceil(u.max())) + 1
+        r0, r1 = int(np.floor(v.min())) - 1, int(np.ceil(v.max())) + 1
+        c0, r0 = max(c0, 0), max(r0, 0)
+        if c1 < 0 or r1 < 0:
+            continue
+        win = (slice(-(-r0 // s), r1 // s + 1), slice(-(-c0 // s), c1 // s + 1))
+        zw = zc[win]
+        out[win] |= (zw >= cam[:, 2].min()) & (zw <= cam[:, 2].max())
+    return out
+
+
+def _grid_clusters(
+    r: NDArray[np.int64],
+    c: NDArray[np.int64],
+    pts: NDArray[np.float64],
+    shape: tuple[int, int],
+    tol: float,
+    between=None,
+    border_tol: float | None = None,
+) -> NDArray[np.int64]:
+    """Euclidean clusters of samples on the image grid, shape (n,) labels.
+
+    Fragments: connected components of the samples linked to their 8 neighbours when closer
+    than ``tol`` in 3-D, or when both are within ``tol`` of the full-resolution pixel between
+    them (``between(dr, dc, i)``: its points for samples ``i`` and offset (dr, dc), NaN where it
+    has no depth): a surface seen at a grazing angle is continuous at full resolution while
+    its samples are farther apart than ``tol``. Then fragments are joined when samples on
+    their borders (a neighbour missing or in another fragment) are closer than ``border_tol``
+    (default ``tol``; a KD-tree of the border samples
+    only): the Kinect drops pixels at depth edges, so surfaces that touch in 3-D (a drawer's
+    front and its side) can be a few pixels apart in the image.
+    """
+    n = len(r)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    H, W = shape
+    img = np.full((H + 2, W + 2), -1, dtype=np.int64)
+    img[r + 1, c + 1] = np.arange(n)
+    tol2 = tol * tol
+    nbs = {}
+    ea, eb = [], []
+    for dr, dc in ((0, 1), (1, -1), (1, 0), (1, 1)):
+        nb = img[r + 1 + dr, c + 1 + dc]
+        nbs[(dr, dc)] = nb
+        has = np.flatnonzero(nb >= 0)
+        b = nb[has]
+        dd = pts[has] - pts[b]
+        close = np.einsum("ij,ij->i", dd, dd) <= tol2
+        if between is not None and not close.all():
+            far = np.flatnonzero(~close)
+            m = between(dr, dc, has[far])
+            d1, d2 = m - pts[has[far]], m - pts[b[far]]
+            with np.errstate(invalid="ignore"):
+                via = (
+                    np.maximum(np.einsum("ij,ij->i", d1, d1), np.einsum("ij,ij->i", d2, d2)) <= tol2
+                )
+            close[far[via]] = True
+        ea.append(has[close])
+        eb.append(b[close])
+    ea, eb = np.concatenate(ea), np.concatenate(eb)
+    g = csr_matrix((np.ones(len(ea), dtype=np.int8), (ea, eb)), shape=(n, n))
+    n_frag, frag = connected_components(g, directed=False)
+    if n_frag == 1:
+        return frag.astype(np.int64)
+    border = np.zeros(n, dtype=bool)
+    for dr, dc in ((0, 1), (1, -1), (1, 0), (1, 1), (0, -1), (-1, 1), (-1, 0), (-1, -1)):
+        nb = nbs.get((dr, dc))
+        if nb is None:
+            nb = img[r + 1 + dr, c + 1 + dc]
+        border |= nb < 0
+        border[nb >= 0] |= frag[nb[nb >= 0]] != frag[nb >= 0]
+    bi = np.flatnonzero(border)
+    border_tol = tol if border_tol is None else border_tol
+    tree = cKDTree(pts[bi], balanced_tree=False, compact_nodes=False)
+    pairs = tree.query_pairs(border_tol, output_type="ndarray")
+    fa, fb = frag[bi[pairs[:, 0]]], frag[bi[pairs[:, 1]]]
+    diff = fa != fb
+    g2 = csr_matrix(
+        (np.ones(int(diff.sum()), dtype=np.int8), (fa[diff], fb[diff])), shape=(n_frag, n_frag)
+    )
+    _, comp = connected_components(g2, directed=False)
+    return comp[frag].astype(np.int64)
+
+
+def _robot_samples(cand, rc, cc, P, shape, robot, fparams, vp) -> NDArray[np.bool_]:
+    """Self-filter of the candidate samples ``cand``, shape (len(cand),) bool: the samples on the
+    even grid (every other one) are tested; the others take the decision of the 4 even samples
+    around them when those agree, and are tested where they do not (the robot's silhouette)."""
+    out = np.zeros(len(cand), dtype=bool)
+    if len(cand) == 0:
+        return out
+    r, c = rc[cand], cc[cand]
+    even = ((r | c) & 1) == 0
+    ev = np.flatnonzero(even)
+    dec = np.full(shape, -1, dtype=np.int8)  # -1 untested, 0 not robot, 1 robot
+    if len(ev):
+        out[ev] = robot_point_mask(P[cand[ev]], robot, fparams, vp)
+        dec[r[ev], c[ev]] = out[ev]
+    od = np.flatnonzero(~even)
+    if len(od):
+        H, W = shape
+        i0, j0 = r[od] - (r[od] & 1), c[od] - (c[od] & 1)
+        i1, j1 = np.minimum(i0 + 2, H - 1), np.minimum(j0 + 2, W - 1)
+        corners = np.stack([dec[i0, j0], dec[i1, j0], dec[i0, j1], dec[i1, j1]])
+        agree = np.all(corners == corners[0], axis=0) & (corners[0] >= 0)
+        out[od[agree]] = corners[0, agree] == 1
+        test = od[~agree]
+        if len(test):
+            out[test] = robot_point_mask(P[cand[test]], robot, fparams, vp)
+    return out
+
+
+def _shift_or(img: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """``out[i, j] = img[i, j] | img[i+1, j] | img[i, j+1] | img[i+1, j+1]`` (False outside)."""
+    out = img.copy()
+    out[:-1] |= img[1:]
+    out[:, :-1] |= out[:, 1:].copy()
+    return out
+
+
+def _dilate(img: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """3 x 3 binary dilation."""
+    out = img.copy()
+    out[1:] |= img[:-1]
+    out[:-1] |= img[1:]
+    tmp = out.copy()
+    out[:, 1:] |= tmp[:, :-1]
+    out[:, :-1] |= tmp[:, 1:]
+    return out
+
+
+def object_cloud_organised(
+    depth: NDArray[np.float64],
+    valid: NDArray[np.bool_],
+    intrinsics: Intrinsics,
+    T_cam2world: NDArray[np.float64],
+    robot: RobotPose | None,
+    params,
+):
+    """The organised path (see the module docstring); arguments checked by the caller.
+
+    Parameters
+    ----------
+    depth : ndarray, shape (height, width)
+        Metric depth [m].
+    valid : ndarray, shape (height, width), bool
+        Pixels with a return.
+    intrinsics : Intrinsics
+    T_cam2world : ndarray, shape (4, 4)
+    robot : RobotPose or None
+    params : SegmentationParams
+
+    Returns
+    -------
+    ObjectCloud
+        ``input_mask`` / ``robot_mask`` index the valid pixels in row-major order.
+    """
+    from .segmentation import ObjectCloud, PlaneInfo, _patch_extent
+
+    t0 = time.process_time()
+    timings: dict[str, float] = {}
+    T = T_cam2world
+    vp = T[:3, 3]
+    intr = intrinsics
+    H, W = depth.shape
+    s = sample_stride(params.voxel_m, intr)
+    rng = np.random.default_rng(params.random_state)
+    # --- samples ---------------------------------------------------------------------------
+    # the sample of a cell (s x s pixels) is its first pixel with depth (raster order), so that
+    # sparse returns (a noisy or grazing surface) keep their samples as they keep their voxels
+    Hc, Wc = -(-H // s), -(-W // s)
+    vpad = valid
+    if (Hc * s, Wc * s) != (H, W):
+        vpad = np.zeros((Hc * s, Wc * s), dtype=bool)
+        vpad[:H, :W] = valid
+    vc = np.zeros((Hc, Wc), dtype=bool)
+    first = np.zeros((Hc, Wc), dtype=np.int64)
+    nb = np.zeros((Hc, Wc), dtype=np.int8)
+    for k in range(s * s - 1, -1, -1):  # the last assignment is the first pixel with depth
+        v = vpad[k // s :: s, k % s :: s]
+        first[v] = k
+        vc |= v
+        nb += v
+    orow, ocol = np.divmod(first, s)
+    rc, cc = np.nonzero(vc)
+    sr, sc = rc * s + orow[rc, cc], cc * s + ocol[rc, cc]
+    z = depth[sr, sc]
+    P = _back_project(sr, sc, z, intr, T)
+    n_s = len(P)
+    f = 0.5 * (intr.fx + intr.fy)
+    # voxels a sample stands for: its pixels' footprint, at most one voxel per pixel
+    w = nb[rc, cc] * np.minimum(1.0, VOXELS_PER_FOOTPRINT * (z / (f * params.voxel_m)) ** 2)
+    idx_img = np.full((Hc, Wc), -1, dtype=np.int64)
+    idx_img[rc, cc] = np.arange(n_s)
+    t1 = time.process_time()
+    timings["voxels"] = t1 - t0
+    # --- self-filter on the samples ----------------------------------------------------------
+    robot_s = np.zeros(n_s, dtype=bool)
+    if robot is not None:
+        zc = np.zeros((Hc, Wc))
+        zc[rc, cc] = z
+        cand = np.flatnonzero(_robot_candidates(robot, T, intr, zc, s)[rc, cc])
+        robot_s[cand] = _robot_samples(cand, rc, cc, P, (Hc, Wc), robot, params.robot, vp)
+    t2 = time.process_time()
+    timings["robot_filter"] = t2 - t1
+    if robot_s.all():
+        raise VisionError(
+            f"No points left after the robot self-filter ({n_s} samples, all on the robot); "
+            "check the joint positions and T_base2world"
+        )
+    # --- background planes -------------------------------------------------------------------
+    up = np.asarray(params.up, dtype=float)
+    up = up / np.linalg.norm(up)
+    cos_up = np.cos(np.radians(params.up_angle_deg))
+    planes: list = []
+    base_normal = None
+    # RANSAC draws, scores and refits on every other sample (stride 2 s); the removal and the
+    # patch widths use all of them
+    cur = np.flatnonzero(~robot_s)
+    V, Wt = P[cur], w[cur]
+    sub = ((rc[cur] | cc[cur]) & 1) == 0
+    searchable = sub.copy()
+    robot_idx = np.flatnonzero(robot_s)
+    RV = P[robot_idx]
+    bridge_ok = np.ones(len(robot_idx), dtype=bool)
+    for _ in range(params.max_planes):
+        idx = np.flatnonzero(searchable)
+        total = float(Wt.sum())
+        need = max(params.min_plane_points, int(params.min_plane_fraction * total))
+        Ws = Wt[idx]
+        scale = total / max(float(Wt[sub].sum()), 1e-12)
+        if Ws.sum() * scale < need:
+            break
+        normal, off, inl = _weighted_ransac(
+            V[idx], Ws, params.plane_distance_m, params.ransac_iterations, rng
+        )
+        n_in = float(Ws[inl].sum()) * scale
+        if n_in < need:
+            break
+        signed = V @ normal + off
+        on_plane = np.abs(signed) <= params.plane_distance_m
+        on_idx = np.flatnonzero(on_plane)
+        if len(on_idx) > 15000:
+            on_idx = on_idx[:: -(-len(on_idx) // 15000)]
+        extent = _patch_extent(
+            V[on_idx], max(0.05, 2 * params.cluster_tolerance_m), normal, reach=s
+        )
+        horizontal = abs(float(normal @ up)) >= cos_up
+        reason = ""
+        if extent > params.background_extent_m:
+            reason = f"patch {extent:.2f} m wide > background_extent_m"
+        elif horizontal and not on_plane.all():
+            above = (signed[~on_plane] if normal @ up > 0 else -signed[~on_plane]) > 0
+            if np.average(above, weights=Wt[~on_plane]) > 0.9:
+                reason = "horizontal supporting plane"
+        removed = bool(reason)
+        if removed:
+            keep_c = ~on_plane
+            cur, V, Wt = cur[keep_c], V[keep_c], Wt[keep_c]
+            searchable, sub = searchable[keep_c], sub[keep_c]
+            if len(RV):
+                bridge_ok &= np.abs(RV @ normal + off) > params.plane_distance_m
+            if horizontal and base_normal is None:
+                base_normal = normal if normal @ up > 0 else -normal
+        else:
+            searchable[idx[inl]] = False
+            reason = f"kept: patch {extent:.2f} m wide, not supporting"
+        planes.append(PlaneInfo(normal, off, int(round(n_in)), extent, removed, reason))
+    t3 = time.process_time()
+    timings["planes"] = t3 - t2
+    if len(cur) == 0:
+        raise VisionError(
+            f"No points left after removing {sum(p.removed for p in planes)} background plane(s); "
+            "the object may lie in a background plane: raise background_extent_m or lower "
+            "plane_distance_m"
+        )
+    # --- clustering on the image grid --------------------------------------------------------
+    alive = np.zeros(n_s, dtype=bool)
+    alive[cur] = True
+    is_member = alive.copy()
+    is_member[robot_idx[bridge_ok]] = True
+    members = np.flatnonzero(is_member)
+    MP = P[members]
+    tol2 = params.cluster_tolerance_m**2
+    mr, mcol = rc[members], cc[members]
+    half = max(1, s // 2)
+
+    msr, msc = sr[members], sc[members]
+
+    def between(dr, dcol, i):
+        r = np.minimum(msr[i] + dr * half, H - 1)
+        c = np.clip(msc[i] + dcol * half, 0, W - 1)
+        zz = depth[r, c]
+        zz = np.where(valid[r, c], zz, np.nan)
+        return _back_project(r, c, zz, intr, T)
+
+    lab = _grid_clusters(
+        mr,
+        mcol,
+        MP,
+        (Hc, Wc),
+        params.cluster_tolerance_m,
+        between if s > 1 else None,
+        params.cluster_tolerance_m + 0.5 * params.voxel_m,
+    )
+    is_obj = alive[members]
+    sizes = np.bincount(lab[is_obj], weights=w[members][is_obj], minlength=int(lab.max()) + 1)
+    best = int(np.argmax(sizes))
+    order = np.sort(sizes[sizes > 0])[::-1]
+    if sizes[best] < params.min_cluster_points:
+        raise VisionError(
+            f"No object found: the largest cluster left after plane removal has "
+            f"{int(round(sizes[best]))} voxels, fewer than min_cluster_points="
+            f"{params.min_cluster_points}; the object may be out of view or part of a removed plane"
+        )
+    chosen = {best}
+    min_piece = max(params.min_cluster_points, params.min_piece_fraction * sizes[best])
+    candidates = [int(k) for k in np.flatnonzero(sizes >= min_piece) if k != best]
+    if candidates and params.occlusion_gap_m > 0:
+        # the pieces' samples on a voxel-sized sub-grid suffice for a 12 cm gap
+        for _ in range(5):
+            sel = np.isin(lab, list(chosen)) & is_obj
+            tree = cKDTree(MP[sel])
+            added = False
+            for k in candidates:
+                if k in chosen:
+                    continue
+                d, _ = tree.query(
+                    MP[(lab == k) & is_obj],
+                    k=1,
+                    distance_upper_bound=params.occlusion_gap_m * 1.0001,
+                    workers=1,
+                )
+                if d.size and d.min() <= params.occlusion_gap_m:
+                    chosen.add(k)
+                    added = True
+            if not added:
+                break
+    keep_s = np.zeros(n_s, dtype=bool)
+    keep_s[members[np.isin(lab, list(chosen))]] = True
+    t4 = time.process_time()
+    timings["clusters"] = t4 - t3
+    # --- back to full resolution -------------------------------------------------------------
+    # a pixel's cell: the s x s pixels from a sample down-right, between samples (i, j),
+    # (i+1, j), (i, j+1), (i+1, j+1). Candidates: the pixels of the cells touching a kept
+    # sample, and of the ring of cells around them (a pixel whose 4 samples have no depth or
+    # lie on another surface may be within cluster_tolerance_m of a sample one cell farther)
+    keep_img = np.zeros((Hc, Wc), dtype=bool)
+    keep_img[rc, cc] = keep_s
+    touch = _shift_or(keep_img)
+    ci, cj = np.nonzero(_dilate(touch))
+    full = np.zeros((Hc, Wc), dtype=bool)  # cells whose 4 samples are all kept
+    full[:-1, :-1] = keep_img[:-1, :-1] & keep_img[1:, :-1] & keep_img[:-1, 1:] & keep_img[1:, 1:]
+    ar = np.arange(s)
+    pr = (ci[:, None, None] * s + ar[None, :, None]).repeat(s, axis=2).reshape(-1)
+    pc = (cj[:, None, None] * s + ar[None, None, :]).repeat(s, axis=1).reshape(-1)
+    inside = (pr < H) & (pc < W)
+    pr, pc = pr[inside], pc[inside]
+    ok = valid[pr, pc]
+    pr, pc = pr[ok], pc[ok]
+    i0, j0 = pr // s, pc // s
+    PP = _back_project(pr, pc, depth[pr, pc], intr, T)
+    t5 = time.process_time()
+    timings["full.candidates"] = t5 - t4
+    # interior (all 4 samples kept): kept when within cluster_tolerance_m of its first sample
+    obj_pix = np.zeros(len(pr), dtype=bool)
+    inner = np.flatnonzero(full[i0, j0])
+    dd = PP[inner] - P[idx_img[i0[inner], j0[inner]]]
+    near = np.einsum("ij,ij->i", dd, dd) <= tol2
+    obj_pix[inner[near]] = True
+    # the others: the nearest (3-D) of the 4 samples around, else of the 12 around those,
+    # decides (the pixel's voxel), when within cluster_tolerance_m
+    rest = np.flatnonzero(~obj_pix)
+    best_d2 = np.full(len(pr), np.inf)
+    best_k = np.full(len(pr), -1, dtype=np.int64)
+
+    def nearest(sel, offsets):
+        Ps = PP[sel]
+        for di, dj in offsets:
+            ii = np.clip(i0[sel] + di, 0, Hc - 1)
+            jj = np.clip(j0[sel] + dj, 0, Wc - 1)
+            k = idx_img[ii, jj]
+            okk = k >= 0
+            dd = Ps - P[np.where(okk, k, 0)]
+            d2 = np.where(okk, np.einsum("ij,ij->i", dd, dd), np.inf)
+            better = d2 < best_d2[sel]
+            best_d2[sel[better]] = d2[better]
+            best_k[sel[better]] = k[better]
+
+    nearest(rest, [(0, 0), (1, 0), (0, 1), (1, 1)])
+    far = rest[best_d2[rest] > tol2]
+    if len(far):
+        ring = [(di, dj) for di in (-1, 0, 1, 2) for dj in (-1, 0, 1, 2)]
+        nearest(far, [o for o in ring if not (0 <= o[0] <= 1 and 0 <= o[1] <= 1)])
+    got = rest[(best_k[rest] >= 0) & (best_d2[rest] <= tol2)]
+    obj_pix[got[keep_s[best_k[got]]]] = True
+    t6 = time.process_time()
+    timings["full.nearest"] = t6 - t5
+    # the self-filter per pixel near the robot's samples
+    robot_img = np.zeros((Hc, Wc), dtype=bool)
+    robot_img[rc, cc] = robot_s
+    robot_full = np.repeat(np.repeat(robot_img, s, axis=0), s, axis=1)[:H, :W]
+    if robot is not None and robot_s.any():
+        near_rob = _shift_or(_dilate(robot_img))
+        test = np.flatnonzero(near_rob[i0, j0])
+        rob_pix = np.zeros(len(pr), dtype=bool)
+        if len(test):
+            rob_pix[test] = robot_point_mask(PP[test], robot, params.robot, vp)
+            robot_full[pr[test], pc[test]] = rob_pix[test]
+        obj_pix &= ~rob_pix
+    timings["full.robot"] = time.process_time() - t6
+    obj_full = np.zeros((H, W), dtype=bool)
+    obj_full[pr[obj_pix], pc[obj_pix]] = True
+    input_mask = obj_full[valid]
+    robot_mask = robot_full[valid]
+    if params.full_resolution:  # in row-major order, as input_mask
+        sel = np.flatnonzero(obj_pix)
+        obj_points = PP[sel[np.argsort(pr[sel] * W + pc[sel])]]
+    else:
+        obj_points = P[keep_s & ~robot_s]
+    timings["full_resolution"] = time.process_time() - t4
+    timings["total"] = time.process_time() - t0
+    return ObjectCloud(
+        points=obj_points,
+        input_mask=input_mask,
+        robot_mask=robot_mask,
+        planes=planes,
+        cluster_sizes=[int(round(v)) for v in order],
+        n_input=int(valid.sum()),
+        n_voxels=n_s,
+        n_robot_removed=int(robot_s.sum()),
+        base_normal=base_normal,
+        timings=timings,
+    )
