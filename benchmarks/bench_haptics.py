@@ -105,13 +105,34 @@ def main(argv: list[str] | None = None) -> int:
         max(1, R // 2),
     )
     rows.append(("GMM fit, BIC over 1..12, 600 pts", t_fit, "", None))
+    order = np.argsort(s)  # Cp estimates the noise from consecutive samples: in state order
+    t_cp = _median_time(
+        lambda: GaussianMixtureRegression(max_components=40, selection="cp", random_state=0).fit(
+            s[order], f[order]
+        ),
+        max(1, R // 2),
+    )
+    rows.append(("GMM fit, Cp over 1..40, 600 pts", t_cp, "BIC over 1..12", t_fit))
     mech = door_mechanism()
     demos, _ = synthetic_demonstrations(mech, n_demos=3, seed=0)
     n = sum(d.n_samples for d in demos)
-    t_pol = _median_time(lambda: fit_force_policy(mech.joint, demos), max(1, R // 3))
-    rows.append((f"fit_force_policy, 3 demos ({n} samples)", t_pol, "", None))
+    r3 = max(1, R // 3)
+    t_bic = _median_time(
+        lambda: fit_force_policy(mech.joint, demos, selection="bic", max_components=12), r3
+    )
+    rows.append((f"fit_force_policy BIC<=12, {n} samples", t_bic, "", None))
+    t_pol = _median_time(lambda: fit_force_policy(mech.joint, demos), r3)
+    rows.append((f"fit_force_policy Cp<=40, {n} samples", t_pol, "BIC<=12 (former default)", t_bic))
+    t_v = _median_time(lambda: fit_force_policy(mech.joint, demos, velocity_input=True), r3)
+    rows.append(("fit_force_policy f(s,v), Cp<=40", t_v, "BIC<=12 f(s)", t_bic))
+    t_a = _median_time(
+        lambda: fit_force_policy(mech.joint, demos, velocity_input=True, acceleration_input=True),
+        r3,
+    )
+    rows.append(("fit_force_policy f(s,v,a), Cp<=40", t_a, "BIC<=12 f(s)", t_bic))
 
     print(f"{'benchmark':<40} {'time':>12}   {'anchor':<28} {'anchor time':>12} {'speed-up':>9}")
+    # (speed-up < 1: slower than the anchor)
     print("-" * 108)
     for name, t, anchor, ta in rows:
         if ta is None:

@@ -106,7 +106,7 @@ def force_rmse_per_phase(
     dict
         {phase: {"rmse_n", "peak_n", "ratio", "rmse_moving_n", "ratio_moving"}}
     """
-    from .haptics import PHASES, joint_velocity, label_phases
+    from .haptics import PHASES, joint_acceleration, joint_velocity, label_phases
 
     policy = model.force_policy
     gt = recording.ground_truth
@@ -123,7 +123,8 @@ def force_rmse_per_phase(
             if not np.any(m):
                 continue
             v = joint_velocity(demo.t, s)[m] if policy.velocity_input else None
-            pred, _ = policy.predict_batch(s[m], phase, v)
+            a = joint_acceleration(demo.t, s)[m] if policy.acceleration_input else None
+            pred, _ = policy.predict_batch(s[m], phase, v, a)
             errs.append(pred - truth.required_force[m])
             speed = np.abs(np.gradient(truth.state[:, policy.joint], demo.t))
             moving.append(speed[m] > moving_fraction * speed.max())

@@ -62,6 +62,12 @@ class BuildParams:
         Learn the force as a function of the joint state and velocity (default), not of the state
         alone as the paper does (``haptics.policy``): demonstrations move at different speeds and
         a door's damping and inertia make the force depend on it.
+    force_acceleration_input : bool
+        With ``force_velocity_input``, also condition on the joint acceleration (default): the
+        force a rigid link needs is linear in its acceleration (inertia), and demonstrations that
+        turn at different states cross in (state, velocity) with different accelerations (the car
+        door's closing phase: 7.4 % of the peak with f(s, v), 1.7 % with f(s, v, a); issue 4).
+        Queries without an acceleration use the mixture's exact marginal.
     refine_trace_joints : bool
         Refine the joints found on the skeleton node traces on the object clouds themselves
         (``kinematics.refine``: the moving link is rigid, while skeleton nodes slide along it),
@@ -86,6 +92,7 @@ class BuildParams:
     max_frames: int | None = None
     learn_force: bool = True
     force_velocity_input: bool = True
+    force_acceleration_input: bool = True
     refine_trace_joints: bool = True
     hand_slip: bool = True
     max_path_score: float = 0.08
@@ -412,6 +419,7 @@ def build_model(
             joints[0],
             demos,
             velocity_input=params.force_velocity_input,
+            acceleration_input=params.force_velocity_input and params.force_acceleration_input,
             random_state=params.random_state,
         )
     elif params.learn_force and len(joints) > 1:

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from artimodel.errors import HapticsError
-from artimodel.haptics.phases import joint_velocity, label_phases, open_direction, split_phases
+from artimodel.haptics.phases import (
+    joint_acceleration,
+    joint_velocity,
+    label_phases,
+    open_direction,
+    split_phases,
+)
 from artimodel.haptics.synthetic import open_close_trajectory
 
 
@@ -48,3 +54,18 @@ def test_joint_velocity_of_a_sine():
     t = np.arange(0, 2, 1e-3)
     v = joint_velocity(t, np.sin(3 * t))
     np.testing.assert_allclose(v[100:-100], 3 * np.cos(3 * t[100:-100]), atol=5e-3)
+
+
+def test_joint_acceleration_of_a_noisy_open_close_motion():
+    """Min-jerk open-close (the demonstrations' profile) with 1e-4 rad state noise: the
+    acceleration within 2 % rms of its peak; the 0.1 s window smooths the jerk steps at the
+    start, the turn and the stop by less than 10 %."""
+    t, s, _, dds = open_close_trajectory(1.0, 1.6, 1.8, 1000.0, start=0.0, rest_s=0.15)
+    noisy = s + np.random.default_rng(0).normal(0.0, 1e-4, s.shape)
+    a = joint_acceleration(t, noisy)
+    peak = np.abs(dds).max()
+    err = np.abs(a - dds)[100:-100]
+    assert np.sqrt(np.mean(err**2)) <= 0.02 * peak
+    assert np.median(err) <= 0.01 * peak and err.max() <= 0.1 * peak, err.max() / peak
+    with pytest.raises(HapticsError, match="times"):
+        joint_acceleration(t[:-1], s)

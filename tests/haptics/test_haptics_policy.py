@@ -72,8 +72,9 @@ def test_policy_on_dynamic_demos_is_near_the_best_state_only_fit():
     mech = door_mechanism()  # inertia, damping, friction, gravity, detents; speeds 0.8..1.3
     demos, truths = synthetic_demonstrations(mech, n_demos=3, seed=2)
     policy = fit_force_policy(mech.joint, demos)
+    # (noise-free forces: the Cp selection would go to max_components; 20 is plenty for f(s))
     floor = fit_force_policy_from_states(
-        [t.state[:, 0] for t in truths], [t.required_force for t in truths]
+        [t.state[:, 0] for t in truths], [t.required_force for t in truths], max_components=20
     )
     got, best = _phase_rmse(policy, truths), _phase_rmse(floor, truths)
     for phase in PHASES:

@@ -16,8 +16,21 @@ from .alignment import (
     resample_on_state_grid,
 )
 from .control import PolicyController
-from .gmr import GaussianMixtureRegression, select_n_components_bic
-from .phases import PHASES, PhaseSegment, joint_velocity, label_phases, open_direction, split_phases
+from .gmr import (
+    GaussianMixtureRegression,
+    noise_variance,
+    select_n_components_bic,
+    select_n_components_cp,
+)
+from .phases import (
+    PHASES,
+    PhaseSegment,
+    joint_acceleration,
+    joint_velocity,
+    label_phases,
+    open_direction,
+    split_phases,
+)
 from .policy import (
     GOALS,
     PROFILE_COLUMNS,
@@ -40,9 +53,12 @@ __all__ = [
     "PolicyController",
     "GaussianMixtureRegression",
     "select_n_components_bic",
+    "select_n_components_cp",
+    "noise_variance",
     "PHASES",
     "PhaseSegment",
     "joint_velocity",
+    "joint_acceleration",
     "label_phases",
     "open_direction",
     "split_phases",

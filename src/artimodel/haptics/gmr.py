@@ -24,6 +24,11 @@ and for the covariance two forms are offered (``covariance_type``):
 
 Everything is vectorised over queries and components; the responsibilities use log-sum-exp so that a
 state far from every component still gets finite, normalised weights.
+
+The number of components is chosen (``selection``) by BIC of the joint density on a subsample, or
+by Mallows' Cp of the GMR mean (:func:`select_n_components_cp`), which estimates the error of the
+predicted force at the training states from the measured noise: the criterion of a regression,
+where BIC scores the density of the (state, force) samples, including that of the state grid.
 """
 
 from __future__ import annotations
@@ -37,10 +42,20 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import ConvergenceWarning, HapticsError, NotFittedError
 
-__all__ = ["GaussianMixtureRegression", "gmr_predict", "select_n_components_bic"]
+__all__ = [
+    "GaussianMixtureRegression",
+    "gmr_predict",
+    "select_n_components_bic",
+    "select_n_components_cp",
+    "noise_variance",
+    "candidate_counts",
+    "mean_parameter_count",
+    "cp_scorer",
+]
 
 _OUT_OF_RANGE = ("clamp", "extrapolate", "nan", "raise")
 _COV_TYPES = ("mixture", "paper")
+_SELECTIONS = ("bic", "cp")
 
 
 def _as_inputs(x: ArrayLike, n_in: int | None = None, name: str = "states") -> NDArray[np.float64]:
@@ -172,23 +187,32 @@ def _fit_gmm(
     tol: float,
     random_state: Any,
     state_init: bool = False,
+    score_fn: Any = None,
 ):
     """EM fits: ``n_init`` k-means starts (and, with ``state_init``, one more from equal-count
-    state bins); the highest likelihood wins."""
+    state bins); the highest likelihood wins, or with ``score_fn`` (fitted mixture -> float) the
+    lowest score (every k-means start is then its own candidate)."""
     from sklearn.exceptions import ConvergenceWarning as SkConvergenceWarning
     from sklearn.mixture import GaussianMixture
+    from sklearn.utils import check_random_state
     from threadpoolctl import threadpool_limits
 
+    if score_fn is None:
+        starts = [(n_init, random_state)]
+    else:
+        rs = check_random_state(random_state)
+        starts = [(1, int(rs.randint(np.iinfo(np.int32).max))) for _ in range(n_init)]
     candidates = [
         GaussianMixture(
             n_components=n_components,
             covariance_type="full",
             reg_covar=reg_covar,
-            n_init=n_init,
+            n_init=ni,
             max_iter=max_iter,
             tol=tol,
-            random_state=random_state,
+            random_state=seed,
         )
+        for ni, seed in starts
     ]
     init = _state_bin_init(Z, n_components, 1, reg_covar) if state_init else None
     if init is not None:
@@ -214,7 +238,7 @@ def _fit_gmm(
         for w in caught:
             if not issubclass(w.category, SkConvergenceWarning):
                 warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-        ll = float(gm.lower_bound_)
+        ll = float(gm.lower_bound_) if score_fn is None else -float(score_fn(gm))
         if best is None or ll > best_ll:
             best, best_ll, best_bad = gm, ll, bad or not gm.converged_
     return best, best_bad
@@ -276,16 +300,183 @@ def select_n_components_bic(
     return int(np.argmin(bics_arr)) + 1, bics_arr
 
 
+def noise_variance(Y: ArrayLike) -> NDArray[np.float64]:
+    """Noise variance of each output of a sequence of samples, from second differences.
+
+    The pseudo-residuals ``(y[i-1] - 2 y[i] + y[i+1]) / sqrt(6)`` of consecutive samples (Gasser,
+    Sroka and Jennen-Steinmetz 1986) cancel any locally linear signal and have the noise variance
+    for white noise; their median absolute value (/ 0.6745) makes the estimate robust to the few
+    pseudo-residuals that straddle a sharp feature or the join of two demonstrations.
+
+    Parameters
+    ----------
+    Y : array-like, shape (n_samples, n_out)
+        Samples in sequence order (a demonstration's trajectory or state grid, demonstrations one
+        after the other).
+
+    Returns
+    -------
+    var : ndarray, shape (n_out,)
+    """
+    Y = np.asarray(Y, dtype=np.float64)
+    Y = Y[:, None] if Y.ndim == 1 else Y
+    if len(Y) < 5:
+        raise HapticsError(f"Expected at least 5 samples to estimate the noise, got {len(Y)}")
+    e = (Y[:-2] - 2.0 * Y[1:-1] + Y[2:]) / math.sqrt(6.0)
+    sd = np.median(np.abs(e), axis=0) / 0.6744897501960817
+    floor = 1e-12 * np.maximum(Y.std(axis=0), 1e-300)
+    return np.maximum(sd, floor) ** 2
+
+
+def candidate_counts(max_components: int) -> list[int]:
+    """Component counts tried by :func:`select_n_components_cp`: every count up to 6, then steps of
+    about 25 % (8, 10, 12, 15, 19, 24, 30, 38, 48, ...), ending at ``max_components`` (which
+    replaces the last step when within 10 % of it)."""
+    out = list(range(1, min(6, max_components) + 1))
+    k = 6
+    while True:
+        k = max(k + 2, int(round(k * 1.25)))
+        if k > max_components:
+            break
+        out.append(k)
+    if out[-1] != max_components and max_components > 6:
+        if out[-1] >= 0.9 * max_components and out[-1] > 6:
+            out[-1] = int(max_components)
+        else:
+            out.append(int(max_components))
+    return out
+
+
+def mean_parameter_count(k: int, n_in: int, n_out: int) -> int:
+    """Free parameters of a k-component mixture that the GMR mean depends on: per component the
+    force mean and regression matrix (n_out (1 + n_in)), the state mean and covariance (gating)
+    and the prior; minus one (priors sum to 1). The force covariances do not enter the mean."""
+    return k * (n_out * (1 + n_in) + n_in + n_in * (n_in + 1) // 2 + 1) - 1
+
+
+def cp_scorer(Z: ArrayLike, n_in: int, noise_var: ArrayLike) -> Any:
+    """Mallows' Cp of a fitted scikit-learn GaussianMixture's GMR mean on ``Z`` (see
+    :func:`select_n_components_cp`): a function mixture -> float (inf when a state covariance is
+    singular)."""
+    Z = np.asarray(Z, dtype=np.float64)
+    X, Y = Z[:, :n_in], Z[:, n_in:]
+    s2 = np.asarray(noise_var, dtype=np.float64)
+    n_out = Y.shape[1]
+
+    def cp_of(gm: Any) -> float:
+        try:
+            prep = _prepare(gm.weights_, gm.means_, gm.covariances_, n_in)
+        except np.linalg.LinAlgError:
+            return np.inf
+        rss = ((Y - gmr_predict(prep, X)[0]) ** 2).sum(axis=0)
+        return float((rss / s2).sum() + 2 * mean_parameter_count(gm.n_components, n_in, n_out))
+
+    return cp_of
+
+
+def select_n_components_cp(
+    Z: ArrayLike,
+    n_in: int,
+    max_components: int = 40,
+    noise_var: ArrayLike | None = None,
+    reg_covar: float = 1e-6,
+    n_init: int = 1,
+    random_state: Any = None,
+    patience: int = 3,
+    state_init: bool = True,
+    max_iter: int = 500,
+    tol: float = 1e-4,
+) -> tuple[int, NDArray[np.float64], NDArray[np.int64], Any, bool]:
+    """Choose the number of mixture components by Mallows' Cp of the GMR mean.
+
+    The force policy is judged by how well its mean follows the force at the demonstrated states,
+    i.e. by the in-sample prediction risk ``sum_i ||f_hat(x_i) - f(x_i)||^2`` of the regression,
+    not by the joint density of (state, force) that BIC scores (whose input part is the
+    resampling grid, a design choice, and which, being consistent for a finite mixture, under-fits
+    a force curve that no finite mixture represents exactly). Mallows' Cp is the unbiased estimate
+    of that risk in units of the noise variance:
+
+        Cp(k) = sum_d RSS_d(k) / sigma_d^2 + 2 p(k)
+
+    with RSS_d the residual sum of squares of output d of the k-component GMR mean at the
+    training inputs, sigma_d^2 the noise variance (:func:`noise_variance`, from second
+    differences of consecutive samples, so the samples must be in sequence order) and p(k)
+    the parameters the mean depends on (:func:`mean_parameter_count`). Nothing is tuned: the
+    penalty is the variance a parameter adds, the noise is measured. Bin-averaged samples (a
+    state grid) give the same criterion for any grid size, as the noise variance of a bin
+    mean falls as the bins widen. The count is capped so that p(k) stays at most half of the
+    n * n_out observations.
+
+    Parameters
+    ----------
+    Z : array-like, shape (n_samples, n_in + n_out)
+        Inputs then outputs, standardised, samples in sequence order.
+    n_in : int
+    max_components : int
+    noise_var : array-like, shape (n_out,), optional
+        Noise variance of each output (standardised units); estimated when omitted. Floored at
+        ``reg_covar`` (noise-free data: the mixture resolves no finer than that).
+    reg_covar, n_init, random_state, state_init, max_iter, tol
+        EM settings of each candidate fit (see :class:`GaussianMixtureRegression`). Every EM
+        start (``n_init`` k-means starts and the state-bin start) is scored by Cp and the lowest
+        wins, for a given count as across counts: EM optima of equal likelihood can differ much
+        in how well their mean follows the force.
+    patience : int
+        Stop once Cp has not improved for this many successive candidates.
+
+    Returns
+    -------
+    n_components : int
+    cp : ndarray, shape (n_tried,)
+        Lowest Cp of each tried count.
+    counts : ndarray, shape (n_tried,)
+        The counts tried (:func:`candidate_counts`).
+    mixture : sklearn.mixture.GaussianMixture
+        The fit with the lowest Cp (standardised units).
+    not_converged : bool
+        Whether EM of that fit stopped at ``max_iter``.
+    """
+    from sklearn.utils import check_random_state
+
+    Z = np.asarray(Z, dtype=np.float64)
+    Y = Z[:, n_in:]
+    n, n_out = Y.shape
+    s2 = noise_variance(Y) if noise_var is None else np.asarray(noise_var, dtype=np.float64)
+    if s2.shape != (n_out,) or not np.all(s2 >= 0):
+        raise HapticsError(
+            f"Expected a non-negative noise variance per output, shape ({n_out},), got {s2!r}"
+        )
+    # the mixture cannot resolve finer than the variance EM adds to every covariance
+    s2 = np.maximum(s2, max(float(reg_covar), 1e-12))
+    rs = check_random_state(random_state)
+    cap = max(1, (n * n_out // 2 + 1) // (mean_parameter_count(1, n_in, n_out) + 1))
+    cap = min(cap, n // 2)
+    counts = [k for k in candidate_counts(int(max_components)) if k <= cap] or [1]
+    cp_of = cp_scorer(Z, n_in, s2)
+    cps: list[float] = []
+    best: tuple[Any, bool] | None = None
+    for k in counts:
+        gm, bad = _fit_gmm(Z, k, reg_covar, n_init, max_iter, tol, rs, state_init, cp_of)
+        cps.append(cp_of(gm))
+        if best is None or cps[-1] < min(cps[:-1]):
+            best = (gm, bad)
+        if len(cps) - 1 - int(np.argmin(cps)) >= patience:
+            break
+    cp_arr = np.asarray(cps)
+    tried = np.asarray(counts[: len(cps)], dtype=np.int64)
+    assert best is not None
+    return int(tried[int(np.argmin(cp_arr))]), cp_arr, tried, best[0], best[1]
+
+
 class GaussianMixtureRegression:
     """GMM (EM, scikit-learn) + GMR from joint states to forces, scikit-learn estimator contract.
 
     Parameters
     ----------
     n_components : int or None
-        Number of Gaussians L; None chooses it by BIC on a subsample (see
-        :func:`select_n_components_bic`).
+        Number of Gaussians L; None chooses it by ``selection``.
     max_components : int
-        Largest L tried by the BIC selection.
+        Largest L tried by the selection.
     reg_covar : float
         Added to the diagonal of every covariance during EM, in standardised units (the data are
         scaled to unit variance per column before EM, and the mixture is mapped back exactly).
@@ -304,6 +495,12 @@ class GaussianMixtureRegression:
         Besides the ``n_init`` k-means starts, run EM once from equal-count bins of the state
         (Calinon's time-based initialisation, suited to data lying along a curve); the fit with
         the highest likelihood wins.
+    selection : {"bic", "cp"}
+        How ``n_components=None`` is chosen: BIC of the joint density on a subsample
+        (:func:`select_n_components_bic`), or Mallows' Cp of the GMR mean
+        (:func:`select_n_components_cp`; the samples must then be in sequence order, e.g. the
+        demonstrations' state grids one after the other), which targets the accuracy of the
+        predicted force.
     random_state : int, RandomState or None
 
     Attributes
@@ -320,6 +517,8 @@ class GaussianMixtureRegression:
         Smallest and largest training input.
     bic_ : ndarray or None
         BIC per candidate component count when chosen by BIC.
+    selection_counts_, selection_scores_ : ndarray or None
+        Component counts tried by the selection and their BIC or Cp (None for a fixed count).
     converged_ : bool
     """
 
@@ -335,6 +534,7 @@ class GaussianMixtureRegression:
         covariance_type: str = "mixture",
         out_of_range: str = "clamp",
         state_init: bool = True,
+        selection: str = "bic",
         random_state: Any = None,
     ) -> None:
         self.n_components = n_components
@@ -347,6 +547,7 @@ class GaussianMixtureRegression:
         self.covariance_type = covariance_type
         self.out_of_range = out_of_range
         self.state_init = state_init
+        self.selection = selection
         self.random_state = random_state
 
     # -- scikit-learn helpers -------------------------------------------------------------------
@@ -364,6 +565,7 @@ class GaussianMixtureRegression:
                 "covariance_type",
                 "out_of_range",
                 "state_init",
+                "selection",
                 "random_state",
             )
         }
@@ -402,6 +604,8 @@ class GaussianMixtureRegression:
             raise HapticsError(
                 f"Expected covariance_type in {_COV_TYPES}, got {self.covariance_type!r}"
             )
+        if self.selection not in _SELECTIONS:
+            raise HapticsError(f"Expected selection in {_SELECTIONS}, got {self.selection!r}")
         if self.out_of_range not in _OUT_OF_RANGE:
             raise HapticsError(
                 f"Expected out_of_range in {_OUT_OF_RANGE}, got {self.out_of_range!r}"
@@ -454,7 +658,39 @@ class GaussianMixtureRegression:
         Zs = (Z - loc) / scale
         rs = check_random_state(self.random_state)
         self.bic_ = None
-        if self.n_components is None:
+        self.selection_counts_ = self.selection_scores_ = None
+        gm = None
+        if self.n_components is None and self.selection == "cp":
+            k, self.selection_scores_, self.selection_counts_, gm, not_converged = (
+                select_n_components_cp(
+                    Zs,
+                    n_in,
+                    max_components=self.max_components,
+                    reg_covar=self.reg_covar,
+                    n_init=1,
+                    random_state=rs,
+                    state_init=self.state_init,
+                    max_iter=min(self.max_iter, 200),
+                    tol=max(self.tol, 1e-3),
+                )
+            )
+            # the chosen count again with the full EM settings and all starts; lowest Cp wins
+            s2 = np.maximum(noise_variance(Zs[:, n_in:]), max(float(self.reg_covar), 1e-12))
+            cp_of = cp_scorer(Zs, n_in, s2)
+            gm2, bad2 = _fit_gmm(
+                Zs,
+                k,
+                self.reg_covar,
+                self.n_init,
+                self.max_iter,
+                self.tol,
+                rs,
+                self.state_init,
+                cp_of,
+            )
+            if cp_of(gm2) <= cp_of(gm) or not_converged:
+                gm, not_converged = gm2, bad2
+        elif self.n_components is None:
             k, self.bic_ = select_n_components_bic(
                 Zs,
                 max_components=self.max_components,
@@ -464,6 +700,8 @@ class GaussianMixtureRegression:
                 random_state=rs,
                 state_init=self.state_init,
             )
+            self.selection_scores_ = self.bic_
+            self.selection_counts_ = np.arange(1, len(self.bic_) + 1)
         else:
             k = int(self.n_components)
         if k > len(Z) // 2:
@@ -471,9 +709,10 @@ class GaussianMixtureRegression:
                 f"Expected at most {len(Z) // 2} components for {len(Z)} samples, got "
                 f"n_components={k}; lower n_components"
             )
-        gm, not_converged = _fit_gmm(
-            Zs, k, self.reg_covar, self.n_init, self.max_iter, self.tol, rs, self.state_init
-        )
+        if gm is None:
+            gm, not_converged = _fit_gmm(
+                Zs, k, self.reg_covar, self.n_init, self.max_iter, self.tol, rs, self.state_init
+            )
         self.converged_ = not not_converged
         if not_converged:
             warnings.warn(
@@ -555,6 +794,7 @@ class GaussianMixtureRegression:
         else:
             est.state_range_ = np.asarray(state_range, dtype=np.float64).reshape(n_features_in, 2)
         est.bic_ = None
+        est.selection_counts_ = est.selection_scores_ = None
         est.converged_ = True
         try:
             est._prep = _prepare(priors, means, covs, int(n_features_in))

@@ -23,6 +23,7 @@ __all__ = [
     "PhaseSegment",
     "open_direction",
     "joint_velocity",
+    "joint_acceleration",
     "label_phases",
     "split_phases",
 ]
@@ -130,6 +131,45 @@ def joint_velocity(t: ArrayLike, states: ArrayLike, window_s: float = 0.05) -> N
     v = np.gradient(s, t)
     v[h:-h] = np.convolve(s, kernel, mode="valid")
     return v
+
+
+def joint_acceleration(
+    t: ArrayLike, states: ArrayLike, window_s: float = 0.1
+) -> NDArray[np.float64]:
+    """Joint acceleration: second derivative of a local least-squares parabola over ``window_s``
+    (Savitzky-Golay, order 2).
+
+    The window is twice the velocity's: the second derivative amplifies the noise of the state
+    much more (white state noise sigma gives about sigma sqrt(720 / N^5) / dt^2 for N samples),
+    while the accelerations of a hand-guided motion change over tenths of a second.
+
+    Parameters
+    ----------
+    t : array-like, shape (n_samples,)
+        Time [s], uniformly sampled.
+    states : array-like, shape (n_samples,)
+    window_s : float
+        Fit window [s].
+
+    Returns
+    -------
+    acceleration : ndarray, shape (n_samples,)
+        [state unit / s^2]
+    """
+    from scipy.signal import savgol_filter
+
+    t = np.asarray(t, dtype=np.float64).reshape(-1)
+    s = _check_states(states)
+    if len(t) != len(s):
+        raise HapticsError(f"Expected {len(s)} times for {len(s)} states, got {len(t)}")
+    if len(s) < 5:
+        return np.zeros_like(s)
+    dt = float(np.median(np.diff(t)))
+    if not dt > 0:
+        raise HapticsError("Expected strictly increasing times")
+    n = 2 * max(1, int(round(0.5 * window_s / dt))) + 1
+    n = min(n, len(s) if len(s) % 2 else len(s) - 1)
+    return savgol_filter(s, n, polyorder=2, deriv=2, delta=dt, mode="interp")
 
 
 def label_phases(

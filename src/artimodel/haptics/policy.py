@@ -10,7 +10,9 @@ Learning pipeline (:func:`fit_force_policy`):
 3. per phase, DTW alignment of the demonstrations onto their medoid (``alignment``) and resampling
    of each aligned demonstration on a uniform state grid, so that every demonstration weighs the
    same;
-4. per phase, a GMM by EM with the component count chosen by BIC, and GMR (``gmr``).
+4. per phase, a GMM by EM with the component count chosen by Mallows' Cp of the GMR mean (the
+   in-sample risk of the predicted force, ``gmr.select_n_components_cp``; BIC of the joint
+   density, the former rule, is ``selection="bic"``), and GMR (``gmr``).
 
 With ``velocity_input=True`` (beyond the paper) the input is the pair (state, joint velocity): the
 force a door needs depends on how fast it is moved (viscous damping, inertia), and demonstrations
@@ -18,6 +20,14 @@ move at different speeds, so a function of the state alone can only give their a
 skips DTW (which averages exactly those timing differences away) and resamples state, force and
 velocity on the state grid. A query without a velocity conditions on the state alone, through the
 mixture's exact marginal over (state, force): the force averaged over the demonstrated speeds.
+
+With ``acceleration_input=True`` as well, the input is (state, velocity, acceleration): the force a
+rigid body needs is linear in its acceleration (inertia, ``M(s) s''``), which a function of
+(state, velocity) can only guess from the shape of the demonstrations' speed profiles (and not at
+all where two demonstrations pass the same state at the same speed but accelerating differently,
+as after turns at different states). Queries without the acceleration use the exact marginal
+over (state, velocity, force), so a controller that gives only the state and velocity gets the
+same kind of model as with ``velocity_input`` alone.
 
 Forces are those of the demonstration files: the force on the object (handle), world frame, [N].
 """
@@ -35,7 +45,7 @@ from ..errors import HapticsError, ModelFormatError
 from ..progress import ProgressFn, report
 from .alignment import align_to_reference, resample_on_state_grid
 from .gmr import GaussianMixtureRegression
-from .phases import PHASES, joint_velocity, open_direction, split_phases
+from .phases import PHASES, joint_acceleration, joint_velocity, open_direction, split_phases
 
 __all__ = [
     "PhaseModel",
@@ -82,8 +92,9 @@ def _check_range(r: ArrayLike, what: str) -> NDArray[np.float64]:
 
 @dataclass(eq=False)
 class PhaseModel:
-    """The Gaussian mixture of one phase over (state, fx, fy, fz), or (state, velocity, fx, fy, fz)
-    when ``velocity_range`` is set.
+    """The Gaussian mixture of one phase over (state, fx, fy, fz), (state, velocity, fx, fy, fz)
+    when ``velocity_range`` is set, or (state, velocity, acceleration, fx, fy, fz) when
+    ``acceleration_range`` is set too.
 
     Attributes
     ----------
@@ -95,6 +106,9 @@ class PhaseModel:
     velocity_range : ndarray, shape (2,), or None
         Demonstrated joint velocities of the phase [lo, hi] [state unit / s]; None for a policy
         of the state alone (n_in = 1).
+    acceleration_range : ndarray, shape (2,), or None
+        Demonstrated joint accelerations [lo, hi] [state unit / s^2] of a policy of (state,
+        velocity, acceleration) (n_in = 3); needs ``velocity_range``.
     """
 
     priors: NDArray[np.float64]
@@ -102,6 +116,7 @@ class PhaseModel:
     covariances: NDArray[np.float64]
     state_range: NDArray[np.float64]
     velocity_range: NDArray[np.float64] | None = None
+    acceleration_range: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         self.priors = np.asarray(self.priors, dtype=np.float64).reshape(-1)
@@ -110,27 +125,39 @@ class PhaseModel:
         self.state_range = _check_range(self.state_range, "phase state_range")
         if self.velocity_range is not None:
             self.velocity_range = _check_range(self.velocity_range, "phase velocity_range")
+        if self.acceleration_range is not None:
+            if self.velocity_range is None:
+                raise HapticsError(
+                    "Expected a velocity_range with the acceleration_range (the inputs are state, "
+                    "velocity, acceleration)"
+                )
+            self.acceleration_range = _check_range(
+                self.acceleration_range, "phase acceleration_range"
+            )
         if self.means.ndim != 2 or self.means.shape[1] != self.n_inputs + 3:
+            names = ("state", "state, velocity", "state, velocity, acceleration")
             raise HapticsError(
                 f"Expected means of shape (n_components, {self.n_inputs + 3}) for a mixture over "
-                f"({'state, velocity' if self.n_inputs == 2 else 'state'}, fx, fy, fz), got "
-                f"{self.means.shape}; a velocity-conditioned phase needs its velocity_range"
+                f"({names[self.n_inputs - 1]}, fx, fy, fz), got {self.means.shape}; a velocity-"
+                "conditioned phase needs its velocity_range (and acceleration_range)"
             )
         self._gmr: dict[tuple[str, bool], GaussianMixtureRegression] = {}
 
     @property
     def n_inputs(self) -> int:
-        """1 (state) or 2 (state, velocity)."""
-        return 1 if self.velocity_range is None else 2
+        """1 (state), 2 (state, velocity) or 3 (state, velocity, acceleration)."""
+        return 1 + (self.velocity_range is not None) + (self.acceleration_range is not None)
 
     def input_range(self) -> NDArray[np.float64]:
         """Demonstrated input ranges, shape (n_inputs, 2)."""
-        if self.velocity_range is None:
-            return self.state_range[None, :]
-        return np.vstack([self.state_range, self.velocity_range])
+        rows = [self.state_range, self.velocity_range, self.acceleration_range]
+        return np.vstack([r for r in rows if r is not None])
 
     def regressor(
-        self, covariance_type: str = "mixture", with_velocity: bool = False
+        self,
+        covariance_type: str = "mixture",
+        with_velocity: bool = False,
+        with_acceleration: bool = False,
     ) -> GaussianMixtureRegression:
         """The fitted GMR (clamping inputs to the demonstrated ranges), built once.
 
@@ -138,22 +165,30 @@ class PhaseModel:
         velocity, force) that is the GMR of its exact marginal over (state, force) (same priors,
         the velocity row and column dropped), i.e. the force averaged over the demonstrated
         speeds, the paper's f(s). ``with_velocity=True`` (velocity-conditioned models only)
-        conditions on both.
+        conditions on both. ``with_acceleration=True`` (with the velocity; acceleration-
+        conditioned models only) conditions on (state, velocity, acceleration); without it, such
+        a model uses its exact marginal over the other inputs and the force.
         """
         if with_velocity and self.n_inputs == 1:
             raise HapticsError("Expected a velocity-conditioned phase model to query a velocity")
-        key = (covariance_type, bool(with_velocity))
+        if with_acceleration and (self.n_inputs < 3 or not with_velocity):
+            raise HapticsError(
+                "Expected an acceleration-conditioned phase model and a velocity to query an "
+                "acceleration"
+            )
+        key = (covariance_type, bool(with_velocity), bool(with_acceleration))
         if key not in self._gmr:
             means, covs, n_in = self.means, self.covariances, self.n_inputs
-            if n_in == 2 and not with_velocity:
-                keep = np.r_[0, 2 : means.shape[1]]
-                means, covs, n_in = means[:, keep], covs[:, keep][:, :, keep], 1
+            inputs = [0] + ([1] if with_velocity else []) + ([2] if with_acceleration else [])
+            if len(inputs) < n_in:  # exact marginal: drop the unused inputs' rows and columns
+                keep = np.r_[inputs, n_in : means.shape[1]]
+                means, covs = means[:, keep], covs[:, keep][:, :, keep]
             self._gmr[key] = GaussianMixtureRegression.from_params(
                 self.priors,
                 means,
                 covs,
-                state_range=self.input_range()[:n_in],
-                n_features_in=n_in,
+                state_range=self.input_range()[inputs],
+                n_features_in=len(inputs),
                 covariance_type=covariance_type,
                 out_of_range="clamp",
             )
@@ -161,13 +196,14 @@ class PhaseModel:
 
     @classmethod
     def from_regressor(cls, est: GaussianMixtureRegression) -> PhaseModel:
-        if est.n_features_in_ not in (1, 2):
+        if est.n_features_in_ not in (1, 2, 3):
             raise HapticsError(
-                f"Expected a regressor of the state (1 input) or of the state and velocity (2), "
-                f"got {est.n_features_in_} inputs"
+                f"Expected a regressor of the state (1 input), of the state and velocity (2) or "
+                f"of the state, velocity and acceleration (3), got {est.n_features_in_} inputs"
             )
-        vel = est.state_range_[1] if est.n_features_in_ == 2 else None
-        return cls(est.priors_, est.means_, est.covariances_, est.state_range_[0], vel)
+        vel = est.state_range_[1] if est.n_features_in_ >= 2 else None
+        acc = est.state_range_[2] if est.n_features_in_ == 3 else None
+        return cls(est.priors_, est.means_, est.covariances_, est.state_range_[0], vel, acc)
 
     def to_dict(self) -> dict[str, Any]:
         d = {
@@ -178,6 +214,8 @@ class PhaseModel:
         }
         if self.velocity_range is not None:
             d["velocity_range"] = _floats(self.velocity_range)
+        if self.acceleration_range is not None:
+            d["acceleration_range"] = _floats(self.acceleration_range)
         return d
 
     @classmethod
@@ -194,6 +232,7 @@ class PhaseModel:
                 d["covariances"],
                 d["state_range"],
                 d.get("velocity_range"),
+                d.get("acceleration_range"),
             )
             m.regressor()  # validates shapes and positive definiteness
         except (HapticsError, ValueError) as exc:
@@ -298,26 +337,53 @@ class ForcePolicy:
     @property
     def velocity_input(self) -> bool:
         """Whether the force depends on the joint velocity as well as on the state."""
-        return any(m.n_inputs == 2 for m in self.phases.values())
+        return any(m.n_inputs >= 2 for m in self.phases.values())
+
+    @property
+    def acceleration_input(self) -> bool:
+        """Whether the force depends on the joint acceleration too (state, velocity,
+        acceleration)."""
+        return any(m.n_inputs == 3 for m in self.phases.values())
 
     def phase_sign(self, phase: str) -> int:
         """Sign of the joint velocity in a phase: +open_sign opening, -open_sign closing."""
         return self.open_sign if phase == "open" else -self.open_sign
 
-    def _query(self, phase: str, states: ArrayLike, velocities: ArrayLike | None):
-        """The regressor and its inputs: (state, velocity) when a velocity is given to a
-        velocity-conditioned policy, else the state alone."""
+    def _query(
+        self,
+        phase: str,
+        states: ArrayLike,
+        velocities: ArrayLike | None,
+        accelerations: ArrayLike | None = None,
+    ):
+        """The regressor and its inputs: (state, velocity[, acceleration]) when they are given
+        to a model conditioned on them, else the state alone."""
         m = _check_phase(phase, self.phases)
         s = np.asarray(states, dtype=np.float64).reshape(-1)
+        if accelerations is not None and velocities is None:
+            raise HapticsError(
+                "Expected a joint velocity with the joint acceleration (the model's inputs are "
+                "state, velocity, acceleration)"
+            )
         if velocities is None or m.n_inputs == 1:
             return m.regressor(self.covariance_type), s
         v = np.broadcast_to(np.asarray(velocities, dtype=np.float64).reshape(-1), s.shape)
         if not np.all(np.isfinite(v)):
             raise HapticsError("Expected finite joint velocities, got NaN/Inf")
-        return m.regressor(self.covariance_type, with_velocity=True), np.column_stack([s, v])
+        if accelerations is None or m.n_inputs < 3:
+            return m.regressor(self.covariance_type, with_velocity=True), np.column_stack([s, v])
+        a = np.broadcast_to(np.asarray(accelerations, dtype=np.float64).reshape(-1), s.shape)
+        if not np.all(np.isfinite(a)):
+            raise HapticsError("Expected finite joint accelerations, got NaN/Inf")
+        est = m.regressor(self.covariance_type, with_velocity=True, with_acceleration=True)
+        return est, np.column_stack([s, v, a])
 
     def predict(
-        self, state: float, phase: str, velocity: float | None = None
+        self,
+        state: float,
+        phase: str,
+        velocity: float | None = None,
+        acceleration: float | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Expected force on the object at one joint state.
 
@@ -330,6 +396,10 @@ class ForcePolicy:
             Joint velocity [state unit / s] for a velocity-conditioned policy (clamped to the
             demonstrated velocities). Without it (or for a policy of the state alone) the force
             is the one averaged over the demonstrated speeds at that state.
+        acceleration : float, optional
+            Joint acceleration [state unit / s^2] for an acceleration-conditioned policy (with
+            the velocity; clamped to the demonstrated accelerations); without it such a policy
+            averages over the demonstrated accelerations.
 
         Returns
         -------
@@ -339,16 +409,23 @@ class ForcePolicy:
         """
         if not math.isfinite(float(state)):
             raise HapticsError(f"Expected a finite joint state, got {state!r}")
+        if acceleration is not None and velocity is None:
+            raise HapticsError("Expected a joint velocity with the joint acceleration")
         if velocity is None or not self.velocity_input:
             est = _check_phase(phase, self.phases).regressor(self.covariance_type)
             mean, cov = est.predict(float(state), return_cov=True)
         else:
-            est, x = self._query(phase, [float(state)], [float(velocity)])
+            acc = None if acceleration is None else [float(acceleration)]
+            est, x = self._query(phase, [float(state)], [float(velocity)], acc)
             mean, cov = est.predict(x, return_cov=True)
         return mean[0], cov[0]
 
     def predict_batch(
-        self, states: ArrayLike, phase: str, velocities: ArrayLike | None = None
+        self,
+        states: ArrayLike,
+        phase: str,
+        velocities: ArrayLike | None = None,
+        accelerations: ArrayLike | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Expected forces at many states of one phase.
 
@@ -358,13 +435,15 @@ class ForcePolicy:
         phase : {"open", "close"}
         velocities : array-like, shape (n_points,) or scalar, optional
             Joint velocities for a velocity-conditioned policy (see :meth:`predict`).
+        accelerations : array-like, shape (n_points,) or scalar, optional
+            Joint accelerations for an acceleration-conditioned policy (with the velocities).
 
         Returns
         -------
         means : ndarray, shape (n_points, 3)
         covs : ndarray, shape (n_points, 3, 3)
         """
-        est, x = self._query(phase, states, velocities)
+        est, x = self._query(phase, states, velocities, accelerations)
         return est.predict(x, return_cov=True)
 
     def profile(
@@ -594,7 +673,8 @@ def fit_force_policy_from_states(
     align: bool = True,
     n_grid: int = 200,
     n_components: int | None = None,
-    max_components: int = 12,
+    max_components: int = 40,
+    selection: str = "cp",
     reg_covar: float = 1e-6,
     n_init: int = 3,
     hysteresis: float | None = None,
@@ -603,6 +683,7 @@ def fit_force_policy_from_states(
     times_list: list[ArrayLike] | None = None,
     despike: float | None = 8.0,
     velocity_input: bool = False,
+    acceleration_input: bool = False,
     progress: ProgressFn | None = None,
 ) -> ForcePolicy:
     """Learn a force policy from per-demonstration joint states and forces.
@@ -622,6 +703,11 @@ def fit_force_policy_from_states(
         Points of the uniform state grid of each phase (0: no resampling; all samples are used).
     n_components : int or None
         Gaussians per phase; None chooses by ``selection``.
+    selection : {"cp", "bic"}
+        Component count selection of each phase's mixture (:class:`GaussianMixtureRegression`):
+        Mallows' Cp of the GMR mean on the phase's samples (the demonstrations' state grids in
+        order; the noise variance measured from their second differences), or BIC of the joint
+        density on a subsample.
     max_components, reg_covar, n_init, covariance_type, random_state
         Passed to :class:`GaussianMixtureRegression`.
     hysteresis : float, optional
@@ -636,6 +722,10 @@ def fit_force_policy_from_states(
     velocity_input : bool
         Learn the force as a function of (state, joint velocity) instead of the state alone (see
         the module docstring; needs ``times_list``; ``align`` is then not used).
+    acceleration_input : bool
+        With ``velocity_input``: learn the force as a function of (state, velocity,
+        acceleration), the acceleration from a local quadratic fit of the state
+        (``phases.joint_acceleration``); see the module docstring.
     progress : callable, optional
 
     Returns
@@ -656,22 +746,30 @@ def fit_force_policy_from_states(
     speeds: dict[str, list[float]] = {p: [] for p in PHASES}
     if times_list is not None and len(times_list) != len(S):
         raise HapticsError(f"Expected {len(S)} time arrays, got {len(times_list)}")
+    if acceleration_input and not velocity_input:
+        raise HapticsError(
+            "Expected velocity_input=True with acceleration_input=True (the inputs are state, "
+            "velocity, acceleration)"
+        )
     if velocity_input and times_list is None:
         raise HapticsError(
             "Expected times_list with velocity_input=True (the joint velocity is computed from "
             "the sample times); pass the demonstrations' times or velocity_input=False"
         )
     for k, s in enumerate(S):
-        v = None
+        v = acc = None
         if times_list is not None:
             tk = np.asarray(times_list[k], dtype=np.float64).reshape(-1)
             if len(tk) != len(s):
                 raise HapticsError(f"Expected {len(s)} times in demonstration {k}, got {len(tk)}")
             v = joint_velocity(tk, s)
+            acc = joint_acceleration(tk, s) if acceleration_input else None
         for seg in split_phases(s, hysteresis=hysteresis, direction=sign, demo=k):
             f = F[k][seg.slice]
-            if velocity_input:  # carried as a 4th column through the grid resampling
+            if velocity_input:  # carried as 4th (5th) columns through the grid resampling
                 f = np.column_stack([f, v[seg.slice]])
+                if acc is not None:
+                    f = np.column_stack([f, acc[seg.slice]])
             segs[seg.phase].append((s[seg.slice], f))
             if v is not None:
                 speeds[seg.phase].append(float(np.median(np.abs(v[seg.slice]))))
@@ -699,7 +797,7 @@ def fit_force_policy_from_states(
             hi = max(float(p[0].max()) for p in pairs)
             grid = np.linspace(lo, hi, int(n_grid))
             pairs = [resample_on_state_grid(s, f, grid) for s, f in pairs]
-        Xs = [p[0] if not velocity_input else np.column_stack([p[0], p[1][:, 3]]) for p in pairs]
+        Xs = [p[0] if not velocity_input else np.column_stack([p[0], p[1][:, 3:]]) for p in pairs]
         Ys = [p[1][:, :3] for p in pairs]
         X, Y = np.concatenate(Xs), np.concatenate(Ys)
         est = GaussianMixtureRegression(
@@ -708,6 +806,7 @@ def fit_force_policy_from_states(
             reg_covar=reg_covar,
             n_init=n_init,
             covariance_type=covariance_type,
+            selection=selection,
             random_state=random_state,
         ).fit(X, Y)
         models[phase] = PhaseModel.from_regressor(est)
