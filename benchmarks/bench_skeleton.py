@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_skeleton.py [--repeats 7] [--quick] [--frames-only]
         [--self-filter SEEDS] [--accuracy SEEDS] [--agreement CACHE [--objects ..] [--seeds ..]]
+        [--agreement CACHE --reference PICKLE]
 
 Prints, for object clouds of 5k, 20k and 50k points (a synthetic L of 2 cm tubes and the 1.0 x
 0.9 m door plate, Kinect noise), the median time of each stage of ``extract_skeleton``, then the
@@ -14,7 +15,9 @@ the arm in view. Times are medians of ``--repeats`` runs;
 elapsed time. The anchor is numpy sorting 1e6 floats, measured in the same run, so runs on
 different machines compare as ratios. If pc-skeletor is importable its time on the same 5k cloud is
 printed with the ratio. ``--agreement CACHE`` compares the two segmentation methods on the
-cached simulated recordings of ``benchmarks/eval_vision_sim.py --cache CACHE``.
+cached simulated recordings of ``benchmarks/eval_vision_sim.py --cache CACHE``; with
+``--reference PICKLE`` it saves (first run) or compares against (later runs) every cached frame's
+object pixels and skeleton, the check that a speed-up leaves the results alone.
 """
 
 from __future__ import annotations
@@ -127,17 +130,34 @@ SEG_STAGES = {
     "full-res": ("full_resolution", None),
 }
 
+SKEL_STAGES = {
+    # column: extract_skeleton timings keys summed
+    "scale": ("field.scale",),
+    "field": (
+        "field.working_cloud",
+        "field.neighbours_normals",
+        "field.cutting_planes",
+        "field.smoothing",
+    ),
+    "lines": ("clusters_skeletal_points", "lines", "topology"),
+}
+
 
 def _frame_rows(repeats: int, anchor: float) -> None:
     print(
         f"\nwhole frame, depth PNG -> topology (median of {repeats}), ms cpu; segmentation by "
         "method: 'image' (default: decided on a strided sample of the organised image) and "
-        "'points' (the voxel-grid path on every pixel); per-stage columns are ObjectCloud.timings"
+        "'points' (the voxel-grid path on every pixel); per-stage columns are ObjectCloud.timings "
+        "and SkeletonResult.timings (scale: object scale r; field: working cloud, neighbourhoods, "
+        "cutting planes, smoothing; lines: clusters, skeletal points, lines, topology); 'x anc' "
+        "columns are the time / the anchor"
     )
     print(
         f"{'frame':<22} {'method':<6} {'n_obj':>6} {'read':>5} "
         + " ".join(f"{c:>8}" for c in SEG_STAGES)
-        + f" {'segment':>8} {'skeleton':>8} {'frame':>6} {'wall':>6} {'x anchor':>8}  result"
+        + f" {'segment':>8} {'x anc':>5} "
+        + " ".join(f"{c:>6}" for c in SKEL_STAGES)
+        + f" {'skeleton':>8} {'x anc':>5} {'frame':>6} {'wall':>6} {'x anchor':>8}  result"
     )
     frames = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -191,12 +211,18 @@ def _frame_rows(repeats: int, anchor: float) -> None:
                     for col, keys in SEG_STAGES.items()
                 }
                 vp = np.asarray(T)[:3, 3]
-                c_sk, _, res = _median_times(
-                    lambda c=cloud, vp=vp: extract_skeleton(
-                        c.points, base_normal=c.base_normal, view_point=vp
-                    ),
-                    repeats,
-                )
+                sk_runs = []
+
+                def skel_once(c=cloud, vp=vp, runs=sk_runs):
+                    out = extract_skeleton(c.points, base_normal=c.base_normal, view_point=vp)
+                    runs.append(out.timings)
+                    return out
+
+                c_sk, _, res = _median_times(skel_once, repeats)
+                sk_st = {
+                    col: float(np.median([sum(r.get(k, 0.0) for k in keys) for r in sk_runs[1:]]))
+                    for col, keys in SKEL_STAGES.items()
+                }
 
                 def whole(seg=seg, vp=vp):
                     c = seg(read())
@@ -207,9 +233,11 @@ def _frame_rows(repeats: int, anchor: float) -> None:
                 cells = " ".join(
                     f"{'-':>8}" if np.isnan(v) else f"{1e3 * v:>8.1f}" for v in st.values()
                 )
+                sk_cells = " ".join(f"{1e3 * v:>6.1f}" for v in sk_st.values())
                 print(
                     f"{label:<22} {method:<6} {len(cloud.points):>6} {1e3 * c_read:>5.1f} "
-                    f"{cells} {1e3 * c_seg:>8.1f} {1e3 * c_sk:>8.1f} {1e3 * c_all:>6.1f} "
+                    f"{cells} {1e3 * c_seg:>8.1f} {c_seg / anchor:>5.2f} {sk_cells} "
+                    f"{1e3 * c_sk:>8.1f} {c_sk / anchor:>5.2f} {1e3 * c_all:>6.1f} "
                     f"{1e3 * w_all:>6.1f} {c_all / anchor:>8.2f}  {len(sk.lines)} lines "
                     f"{sk.n_roots} roots {sk.n_links} links"
                 )
@@ -290,6 +318,83 @@ def _agreement(cache: str, objects: list[str], seeds: list[int]) -> None:
             f"{int((j >= 0.98).sum()):>3}/{len(j):<3} {'':>7} {alltopo:>4}/{alln:<4}  "
             f"mean J {j.mean():.4f}"
         )
+
+
+def _reference(cache: str, path: str) -> None:
+    """Save (when ``path`` does not exist) or compare against (when it does) every cached frame's
+    object pixels and skeleton (``object_cloud_from_depth`` defaults, then ``extract_skeleton``):
+    the check that a speed-up leaves the results alone. Run it once with the old code, then with
+    the new; the comparison also runs the new skeleton on the saved (old) object clouds."""
+    import pickle
+
+    from artimodel.errors import VisionError
+    from artimodel.io.recording import load_recording
+    from artimodel.pipeline import robot_pose_for_frame
+
+    def skeleton_of(points, base_normal, view_point):
+        try:
+            sk = extract_skeleton(points, base_normal=base_normal, view_point=view_point).skeleton
+        except VisionError:
+            return None
+        return (len(sk.lines), sk.n_roots, sk.n_links), sk.nodes.copy()
+
+    out = {}
+    for rec_path in sorted(Path(cache).iterdir()):
+        if not (rec_path / "meta.json").exists():
+            continue
+        rec = load_recording(rec_path)
+        T = rec.meta.T_cam2world
+        for i in range(rec.n_frames):
+            try:
+                c = object_cloud_from_depth(
+                    rec.depth(i), rec.intrinsics, T, robot=robot_pose_for_frame(rec, i)
+                )
+            except VisionError:
+                out[(rec_path.name, i)] = None
+                continue
+            sk = skeleton_of(c.points, c.base_normal, T[:3, 3])
+            out[(rec_path.name, i)] = (c.input_mask, c.points, c.base_normal, T[:3, 3], sk)
+    ref = Path(path)
+    if not ref.exists():
+        with ref.open("wb") as f:
+            pickle.dump(out, f)
+        print(f"\nreference of {len(out)} frames saved to {ref}")
+        return
+    with ref.open("rb") as f:
+        base = pickle.load(f)
+
+    def node_err(a, b):
+        if a is None or b is None or a[0] != b[0] or len(a[1]) == 0:
+            return None
+        d = np.linalg.norm(a[1][:, None] - b[1][None], axis=2)
+        return float(max(d.min(axis=1).max(), d.min(axis=0).max()))
+
+    n = same = same_alone = 0
+    js, errs, errs_alone = [], [], []
+    for key, a in base.items():
+        b = out.get(key)
+        if a is None or b is None:
+            continue
+        n += 1
+        js.append(np.count_nonzero(a[0] & b[0]) / max(np.count_nonzero(a[0] | b[0]), 1))
+        same += (a[4] and a[4][0]) == (b[4] and b[4][0])
+        alone = skeleton_of(a[1], a[2], a[3])
+        same_alone += (a[4] and a[4][0]) == (alone and alone[0])
+        for e, acc in ((node_err(a[4], b[4]), errs), (node_err(a[4], alone), errs_alone)):
+            if e is not None:
+                acc.append(e)
+    js = np.array(js)
+    mm = lambda v: f"{1e3 * np.max(v):.3f}" if v else "-"  # noqa: E731
+    print(f"\nagreement with the reference {ref} ({n} frames of {cache})")
+    print(
+        f"  object pixels: Jaccard median {np.median(js):.4f}, min {js.min():.4f}, "
+        f"{int((js == 1.0).sum())}/{n} identical"
+    )
+    print(f"  whole frame:  same topology {same}/{n}; largest node shift {mm(errs)} mm")
+    print(
+        f"  skeleton on the reference clouds: same topology {same_alone}/{n}; largest node "
+        f"shift {mm(errs_alone)} mm"
+    )
 
 
 def _accuracy(seeds: int) -> None:
@@ -429,6 +534,13 @@ def main() -> None:
         help="only the agreement of the image and points segmentation on the cached recordings "
         "of benchmarks/eval_vision_sim.py in CACHE (e.g. /tmp/eval_vision_sim)",
     )
+    ap.add_argument(
+        "--reference",
+        metavar="PICKLE",
+        default="",
+        help="with --agreement CACHE: save every cached frame's object pixels and skeleton to "
+        "PICKLE, or compare with it when it exists (old code vs new)",
+    )
     ap.add_argument("--objects", nargs="+", default=list(AGREEMENT_OBJECTS))
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
     ap.add_argument(
@@ -447,6 +559,9 @@ def main() -> None:
         f"on {os.cpu_count()} cores; BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}"
     )
     sizes = [5000] if args.quick else [5000, 20000, 50000]
+    if args.agreement and args.reference:
+        _reference(args.agreement, args.reference)
+        return
     if args.agreement:
         _agreement(args.agreement, args.objects, args.seeds)
         return

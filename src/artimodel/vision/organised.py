@@ -37,7 +37,10 @@ Measured against the points path (``benchmarks/bench_skeleton.py --agreement
 /tmp/eval_vision_sim``, 226 simulated frames of six objects with the arm in view, seeds 0-1):
 Jaccard index of the object pixels median 0.9995, minimum 0.94, >= 0.98 in 206 frames; the same
 skeleton topology in 201 (the points path with another RANSAC seed: see the report of issue 3).
-Speed (``--frames-only``): segmentation about 2x faster (car_door 40 vs 80 ms CPU under load).
+Speed (``--frames-only``): segmentation about 2x faster (car_door 40 vs 80 ms CPU under load);
+with np.take / np.compress in place of fancy and boolean indexing (4-5x slower on (n, 3) arrays
+with this numpy) and the robot's forward kinematics cached per pose, 34 vs 45 ms on a quiet
+machine (planes 9.5 vs 14.5), every result unchanged (``--agreement CACHE --reference``).
 """
 
 from __future__ import annotations
@@ -53,7 +56,7 @@ from scipy.spatial import cKDTree
 from ..errors import VisionError
 from ..geometry import fit_plane
 from ..types import Intrinsics
-from .robot_filter import GRID_PAD_M, _links, _world_boxes, robot_point_mask
+from .robot_filter import GRID_PAD_M, _links, pose_boxes, robot_point_mask
 from .robot_model import RobotPose
 
 __all__ = ["Z_REF_M", "sample_stride", "object_cloud_organised"]
@@ -99,9 +102,18 @@ def _weighted_ransac(
     if n <= max_score_points:
         sub, sw = points, weights
     else:
-        sub = points[np.minimum(np.searchsorted(cw, rng.random(max_score_points) * total), n - 1)]
+        sub = np.take(
+            points,
+            # sorted keys: searchsorted is faster, and the order of the scoring points is moot
+            np.minimum(np.searchsorted(cw, np.sort(rng.random(max_score_points)) * total), n - 1),
+            axis=0,
+        )
         sw = None
-    tri = points[np.minimum(np.searchsorted(cw, rng.random((n_iterations, 3)) * total), n - 1)]
+    tri = np.take(
+        points,
+        np.minimum(np.searchsorted(cw, rng.random((n_iterations, 3)) * total), n - 1),
+        axis=0,
+    )
     nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     ln = np.linalg.norm(nrm, axis=1)
     ok = ln > 1e-12
@@ -125,7 +137,7 @@ def _weighted_ransac(
             break
         if len(sel) > max_fit_points:
             sel = sel[:: -(-len(sel) // max_fit_points)]
-        normal, c = fit_plane(spread[sel])
+        normal, c = fit_plane(np.take(spread, sel, axis=0))
         off = -float(normal @ c)
     return normal, float(off), np.abs(points @ normal + off) <= distance_m
 
@@ -141,9 +153,9 @@ def _robot_candidates(
     out = np.zeros(shape, dtype=bool)
     if not links:
         return out
-    Ts = robot.model.link_transforms(robot.joint_positions, robot.T_base2world)
+    _, boxes = pose_boxes(robot, links)
     R, t = T[:3, :3], T[:3, 3]
-    for blo, bhi in _world_boxes(links, Ts):
+    for blo, bhi in boxes:
         lo, hi = blo - GRID_PAD_M, bhi + GRID_PAD_M
         corners = np.array(
             [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
@@ -199,20 +211,22 @@ def _grid_clusters(
         nb = img[r + 1 + dr, c + 1 + dc]
         nbs[(dr, dc)] = nb
         has = np.flatnonzero(nb >= 0)
-        b = nb[has]
-        dd = pts[has] - pts[b]
+        b = np.take(nb, has)
+        # (np.take / np.compress: fancy and boolean indexing are 4-5x slower on this numpy)
+        dd = np.take(pts, has, axis=0) - np.take(pts, b, axis=0)
         close = np.einsum("ij,ij->i", dd, dd) <= tol2
         if between is not None and not close.all():
             far = np.flatnonzero(~close)
-            m = between(dr, dc, has[far])
-            d1, d2 = m - pts[has[far]], m - pts[b[far]]
+            hf, bf = np.take(has, far), np.take(b, far)
+            m = between(dr, dc, hf)
+            d1, d2 = m - np.take(pts, hf, axis=0), m - np.take(pts, bf, axis=0)
             with np.errstate(invalid="ignore"):
                 via = (
                     np.maximum(np.einsum("ij,ij->i", d1, d1), np.einsum("ij,ij->i", d2, d2)) <= tol2
                 )
             close[far[via]] = True
-        ea.append(has[close])
-        eb.append(b[close])
+        ea.append(np.compress(close, has))
+        eb.append(np.compress(close, b))
     ea, eb = np.concatenate(ea), np.concatenate(eb)
     g = csr_matrix((np.ones(len(ea), dtype=np.int8), (ea, eb)), shape=(n, n))
     n_frag, frag = connected_components(g, directed=False)
@@ -223,11 +237,11 @@ def _grid_clusters(
         nb = nbs.get((dr, dc))
         if nb is None:
             nb = img[r + 1 + dr, c + 1 + dc]
-        border |= nb < 0
-        border[nb >= 0] |= frag[nb[nb >= 0]] != frag[nb >= 0]
+        ok = nb >= 0
+        border |= ~ok | (np.take(frag, np.where(ok, nb, 0)) != frag)
     bi = np.flatnonzero(border)
     border_tol = tol if border_tol is None else border_tol
-    tree = cKDTree(pts[bi], balanced_tree=False, compact_nodes=False)
+    tree = cKDTree(np.take(pts, bi, axis=0), balanced_tree=False, compact_nodes=False)
     pairs = tree.query_pairs(border_tol, output_type="ndarray")
     fa, fb = frag[bi[pairs[:, 0]]], frag[bi[pairs[:, 1]]]
     diff = fa != fb
@@ -334,7 +348,7 @@ def object_cloud_organised(
     nb = np.zeros((Hc, Wc), dtype=np.int8)
     for k in range(s * s - 1, -1, -1):  # the last assignment is the first pixel with depth
         v = vpad[k // s :: s, k % s :: s]
-        first[v] = k
+        np.copyto(first, k, where=v)  # (boolean-mask assignment is ~5x slower)
         vc |= v
         nb += v
     orow, ocol = np.divmod(first, s)
@@ -373,7 +387,8 @@ def object_cloud_organised(
     # RANSAC draws, scores and refits on every other sample (stride 2 s); the removal and the
     # patch widths use all of them
     cur = np.flatnonzero(~robot_s)
-    V, Wt = P[cur], w[cur]
+    # (np.take / np.compress: numpy's fancy and boolean indexing of (n, 3) arrays is 4-5x slower)
+    V, Wt = np.take(P, cur, axis=0), np.take(w, cur)
     sub = ((rc[cur] | cc[cur]) & 1) == 0
     searchable = sub.copy()
     robot_idx = np.flatnonzero(robot_s)
@@ -383,14 +398,14 @@ def object_cloud_organised(
         idx = np.flatnonzero(searchable)
         total = float(Wt.sum())
         need = max(params.min_plane_points, int(params.min_plane_fraction * total))
-        Ws = Wt[idx]
-        scale = total / max(float(Wt[sub].sum()), 1e-12)
+        Ws = np.take(Wt, idx)
+        scale = total / max(float(Wt @ sub), 1e-12)
         if Ws.sum() * scale < need:
             break
         normal, off, inl = _weighted_ransac(
-            V[idx], Ws, params.plane_distance_m, params.ransac_iterations, rng
+            np.take(V, idx, axis=0), Ws, params.plane_distance_m, params.ransac_iterations, rng
         )
-        n_in = float(Ws[inl].sum()) * scale
+        n_in = float(Ws @ inl) * scale
         if n_in < need:
             break
         signed = V @ normal + off
@@ -399,21 +414,24 @@ def object_cloud_organised(
         if len(on_idx) > 15000:
             on_idx = on_idx[:: -(-len(on_idx) // 15000)]
         extent = _patch_extent(
-            V[on_idx], max(0.05, 2 * params.cluster_tolerance_m), normal, reach=s
+            np.take(V, on_idx, axis=0), max(0.05, 2 * params.cluster_tolerance_m), normal, reach=s
         )
         horizontal = abs(float(normal @ up)) >= cos_up
         reason = ""
         if extent > params.background_extent_m:
             reason = f"patch {extent:.2f} m wide > background_extent_m"
         elif horizontal and not on_plane.all():
-            above = (signed[~on_plane] if normal @ up > 0 else -signed[~on_plane]) > 0
-            if np.average(above, weights=Wt[~on_plane]) > 0.9:
+            off_plane = ~on_plane
+            sg = np.compress(off_plane, signed)
+            above = (sg if normal @ up > 0 else -sg) > 0
+            if np.average(above, weights=np.compress(off_plane, Wt)) > 0.9:
                 reason = "horizontal supporting plane"
         removed = bool(reason)
         if removed:
             keep_c = ~on_plane
-            cur, V, Wt = cur[keep_c], V[keep_c], Wt[keep_c]
-            searchable, sub = searchable[keep_c], sub[keep_c]
+            cur, Wt = np.compress(keep_c, cur), np.compress(keep_c, Wt)
+            V = np.compress(keep_c, V, axis=0)
+            searchable, sub = np.compress(keep_c, searchable), np.compress(keep_c, sub)
             if len(RV):
                 bridge_ok &= np.abs(RV @ normal + off) > params.plane_distance_m
             if horizontal and base_normal is None:
@@ -511,9 +529,9 @@ def object_cloud_organised(
     pr = (ci[:, None, None] * s + ar[None, :, None]).repeat(s, axis=2).reshape(-1)
     pc = (cj[:, None, None] * s + ar[None, None, :]).repeat(s, axis=1).reshape(-1)
     inside = (pr < H) & (pc < W)
-    pr, pc = pr[inside], pc[inside]
+    pr, pc = np.compress(inside, pr), np.compress(inside, pc)
     ok = valid[pr, pc]
-    pr, pc = pr[ok], pc[ok]
+    pr, pc = np.compress(ok, pr), np.compress(ok, pc)
     i0, j0 = pr // s, pc // s
     PP = _back_project(pr, pc, depth[pr, pc], intr, T)
     t5 = time.process_time()
@@ -521,7 +539,7 @@ def object_cloud_organised(
     # interior (all 4 samples kept): kept when within cluster_tolerance_m of its first sample
     obj_pix = np.zeros(len(pr), dtype=bool)
     inner = np.flatnonzero(full[i0, j0])
-    dd = PP[inner] - P[idx_img[i0[inner], j0[inner]]]
+    dd = np.take(PP, inner, axis=0) - np.take(P, idx_img[i0[inner], j0[inner]], axis=0)
     near = np.einsum("ij,ij->i", dd, dd) <= tol2
     obj_pix[inner[near]] = True
     # the others: the nearest (3-D) of the 4 samples around, else of the 12 around those,
@@ -531,13 +549,13 @@ def object_cloud_organised(
     best_k = np.full(len(pr), -1, dtype=np.int64)
 
     def nearest(sel, offsets):
-        Ps = PP[sel]
+        Ps = np.take(PP, sel, axis=0)
         for di, dj in offsets:
             ii = np.clip(i0[sel] + di, 0, Hc - 1)
             jj = np.clip(j0[sel] + dj, 0, Wc - 1)
             k = idx_img[ii, jj]
             okk = k >= 0
-            dd = Ps - P[np.where(okk, k, 0)]
+            dd = Ps - np.take(P, np.where(okk, k, 0), axis=0)
             d2 = np.where(okk, np.einsum("ij,ij->i", dd, dd), np.inf)
             better = d2 < best_d2[sel]
             best_d2[sel[better]] = d2[better]
@@ -561,17 +579,17 @@ def object_cloud_organised(
         test = np.flatnonzero(near_rob[i0, j0])
         rob_pix = np.zeros(len(pr), dtype=bool)
         if len(test):
-            rob_pix[test] = robot_point_mask(PP[test], robot, params.robot, vp)
+            rob_pix[test] = robot_point_mask(np.take(PP, test, axis=0), robot, params.robot, vp)
             robot_full[pr[test], pc[test]] = rob_pix[test]
         obj_pix &= ~rob_pix
     timings["full.robot"] = time.process_time() - t6
     obj_full = np.zeros((H, W), dtype=bool)
     obj_full[pr[obj_pix], pc[obj_pix]] = True
-    input_mask = obj_full[valid]
-    robot_mask = robot_full[valid]
+    input_mask = np.compress(valid.reshape(-1), obj_full.reshape(-1))
+    robot_mask = np.compress(valid.reshape(-1), robot_full.reshape(-1))
     if params.full_resolution:  # in row-major order, as input_mask
         sel = np.flatnonzero(obj_pix)
-        obj_points = PP[sel[np.argsort(pr[sel] * W + pc[sel])]]
+        obj_points = np.take(PP, sel[np.argsort(pr[sel] * W + pc[sel])], axis=0)
     else:
         obj_points = P[keep_s & ~robot_s]
     timings["full_resolution"] = time.process_time() - t4

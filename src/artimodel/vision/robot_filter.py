@@ -191,21 +191,26 @@ def _test_link(
     robot when one of them passes (see the module docstring).
     """
     out = np.zeros(len(local), dtype=bool)
+    # (np.take and per-column tests: fancy indexing of (n, 3) arrays and axis-1 reductions of
+    # (n, 3) masks are several times slower on this numpy)
     c = np.floor((local - link.origin) / link.cell).astype(np.int64)
-    ok = np.all((c >= 1) & (c <= link.dims - 2), axis=1)
+    hi_c = link.dims - 2
+    ok = (c[:, 0] >= 1) & (c[:, 0] <= hi_c[0])
+    ok &= (c[:, 1] >= 1) & (c[:, 1] <= hi_c[1])
+    ok &= (c[:, 2] >= 1) & (c[:, 2] <= hi_c[2])
     idx = np.flatnonzero(ok)
     if len(idx) == 0:
         return out
     strides = np.array([link.dims[1] * link.dims[2], link.dims[2], 1])
-    flat = c[idx] @ strides
-    L = local[idx]
-    r = rays[idx] if rays is not None else None
-    ai = a if np.isscalar(a) else a[idx]
-    li = lat if np.isscalar(lat) else lat[idx]
+    flat = np.take(c, idx, axis=0) @ strides
+    L = np.take(local, idx, axis=0)
+    r = np.take(rays, idx, axis=0) if rays is not None else None
+    ai = a if np.isscalar(a) else np.take(a, idx)
+    li = lat if np.isscalar(lat) else np.take(lat, idx)
 
     def test(j, L, r, ai, li):
-        diff = L - link.points[j]
-        nrm = link.normals[j]
+        diff = L - np.take(link.points, j, axis=0)
+        nrm = np.take(link.normals, j, axis=0)
         h = np.einsum("ij,ij->i", diff, nrm)
         d2 = np.einsum("ij,ij->i", diff, diff)
         if r is None:
@@ -225,8 +230,8 @@ def _test_link(
     reach = np.sqrt(np.maximum(wn, ai) ** 2 + wt**2) + 1.8 * link.cell
     rest = np.flatnonzero(~hit & (d2 <= reach * reach))
     if len(rest):
-        Lr, fr = L[rest], flat[rest]
-        rr = r[rest] if r is not None else None
+        Lr, fr = np.take(L, rest, axis=0), np.take(flat, rest)
+        rr = np.take(r, rest, axis=0) if r is not None else None
         ar = ai if np.isscalar(ai) else ai[rest]
         lr = li if np.isscalar(li) else li[rest]
         got = np.zeros(len(rest), dtype=bool)
@@ -249,8 +254,7 @@ def _mask(
     links = _links(robot.model)
     if n == 0 or not links:
         return is_robot
-    Ts = robot.model.link_transforms(robot.joint_positions, robot.T_base2world)
-    boxes = _world_boxes(links, Ts)
+    Ts, boxes = pose_boxes(robot, links)
     pad = GRID_PAD_M
     glo = np.min([b[0] for b in boxes], axis=0) - pad
     ghi = np.max([b[1] for b in boxes], axis=0) + pad
@@ -261,7 +265,7 @@ def _mask(
     near = np.flatnonzero(m)
     if len(near) == 0:
         return is_robot
-    sub = pts[near]
+    sub = np.take(pts, near, axis=0)
     t_pad = 0.6 * robot.model.sample_spacing
     if view_point is not None:
         rel = sub - view_point
@@ -284,11 +288,14 @@ def _mask(
             continue
         T = Ts[link.name]
         R, t = T[:3, :3], T[:3, 3]
-        local = (sub[cand] - t) @ R  # world -> link: R^T (p - t)
+        local = (np.take(sub, cand, axis=0) - t) @ R  # world -> link: R^T (p - t)
         if view_point is None:
             ins = _test_link(local, None, params.margin_m, params.margin_m, link, t_pad)
         else:
-            ins = _test_link(local, rays_w[cand] @ R, a_all[cand], lat_all[cand], link, t_pad)
+            rays_c = np.take(rays_w, cand, axis=0) @ R
+            ins = _test_link(
+                local, rays_c, np.take(a_all, cand), np.take(lat_all, cand), link, t_pad
+            )
         hit[cand[ins]] = True
     is_robot[near[hit]] = True
     return is_robot
@@ -337,6 +344,29 @@ def check_view_point(view_point: ArrayLike | None) -> NDArray[np.float64] | None
             f"T_cam2world[:3, 3]), got {np.asarray(view_point).tolist()!r}"
         )
     return vp
+
+
+_POSES: dict[tuple, tuple] = {}
+
+
+def pose_boxes(robot: RobotPose, links: list[_Link]) -> tuple[dict, list]:
+    """Link transforms and world boxes of a robot pose (forward kinematics, ~0.4 ms), cached
+    for the last few poses: one frame tests its samples and then its pixels at the same pose.
+
+    Returns
+    -------
+    Ts : dict of str to ndarray, shape (4, 4)
+    boxes : list of (lo, hi) ndarrays, shape (3,)
+    """
+    key = (id(robot.model), robot.joint_positions.tobytes(), robot.T_base2world.tobytes())
+    hit = _POSES.get(key)
+    if hit is None or hit[0] is not robot.model or hit[1] is not links:
+        Ts = robot.model.link_transforms(robot.joint_positions, robot.T_base2world)
+        hit = (robot.model, links, Ts, _world_boxes(links, Ts))
+        if len(_POSES) >= 8:
+            _POSES.clear()
+        _POSES[key] = hit
+    return hit[2], hit[3]
 
 
 def _world_boxes(

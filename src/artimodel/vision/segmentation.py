@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.ndimage import binary_dilation, label
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
@@ -303,8 +304,6 @@ def euclidean_clusters(points: NDArray[np.float64], tolerance_m: float) -> NDArr
 def _label_reach(occ: NDArray[np.bool_], reach: int) -> tuple[NDArray[np.int64], int]:
     """8-connected components of occupied cells, also across gaps of ``reach - 1`` empty cells
     (labels on ``occ``)."""
-    from scipy.ndimage import binary_dilation, label
-
     grown = binary_dilation(occ, structure=np.ones((reach, reach), dtype=bool))
     lab, n = label(grown, structure=np.ones((3, 3), dtype=bool))
     return np.where(occ, lab, 0), n
@@ -328,23 +327,23 @@ def _patch_extent(
     """
     if len(points) < 3:
         return 0.0
-    from scipy.ndimage import label
-
     c0 = (np.ones(len(points)) @ points) / len(points)
     if normal is None:
         normal, _ = fit_plane(points)
     n = normal / np.linalg.norm(normal)
-    u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    # n x e_x or n x e_y, and n x u, written out (np.cross costs ~30 us a call)
+    u = np.array([0.0, n[2], -n[1]]) if abs(n[0]) < 0.9 else np.array([-n[2], 0.0, n[0]])
     u /= np.linalg.norm(u)
-    v = np.cross(n, u)
-    B = np.column_stack([u, v])
-    uv = points @ B  # (n, 2): in-plane coordinates about c0
-    uv -= c0 @ B
-    uv0 = uv - uv.min(axis=0)
+    v = np.array([n[1] * u[2] - n[2] * u[1], n[2] * u[0] - n[0] * u[2], n[0] * u[1] - n[1] * u[0]])
+    Bt = np.vstack([u, v])
+    # (2, n): in-plane coordinates about c0 (rows: reductions along contiguous memory)
+    uv = Bt @ points.T
+    uv -= (Bt @ c0)[:, None]
+    uv0 = uv - uv.min(axis=1)[:, None]
     uv0 /= cell
     ij = uv0.astype(np.int64)  # non-negative: truncation is the floor
-    dims = ij.max(axis=0) + 1
-    flat = ij[:, 0] * dims[1] + ij[:, 1]
+    dims = ij.max(axis=1) + 1
+    flat = ij[0] * dims[1] + ij[1]
     occ = np.zeros(int(dims[0] * dims[1]), dtype=bool)
     occ[flat] = True
     if reach > 1:
@@ -363,8 +362,8 @@ def _patch_extent(
         return 0.0
     # centroids of the patch's cells
     w = cnt[big]
-    cu = np.bincount(flat, weights=uv[:, 0], minlength=len(occ))[big] / w
-    cv = np.bincount(flat, weights=uv[:, 1], minlength=len(occ))[big] / w
+    cu = np.bincount(flat, weights=uv[0], minlength=len(occ))[big] / w
+    cv = np.bincount(flat, weights=uv[1], minlength=len(occ))[big] / w
     q = np.column_stack([cu, cv])
     q -= q.mean(axis=0)
     _, vec = np.linalg.eigh(q.T @ q)
