@@ -226,6 +226,7 @@ def evaluate(
                     fs_tr,
                     single_joint=single,
                     chain_joints=None if single else n_exp,
+                    view_point=rec.meta.T_cam2world[:3, 3],
                     return_info=True,
                 )
                 r_sec = time.perf_counter() - t0

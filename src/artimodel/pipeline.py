@@ -331,6 +331,7 @@ def build_model(
                     rep.trace_joints,
                     [o.points for o in rep.observations],
                     rep.trace_analysis.frame_states,
+                    view_point=eye,
                     random_state=params.random_state,
                     return_info=True,
                 )

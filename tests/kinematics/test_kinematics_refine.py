@@ -288,3 +288,84 @@ def test_chain_refinement_that_changes_a_joint_type_keeps_the_coarse_joints():
         info.reason
     )
     assert joints[0] is c1 and joints[1] is c2 and np.array_equal(fs, coarse_states)
+
+
+def _thick_door_frames(seed=0, n_frames=14, noise=0.0015, thick=0.03):
+    """A 0.5 x 0.7 m door box ``thick`` deep, hinged at one vertical edge on its mid-plane, that
+    opens by 100 degrees past the camera's line of sight: each frame holds the points of the faces
+    that turn towards the camera (a convex box hides nothing else), so the first frames show the
+    front face, the last ones the back face one thickness behind, plus the free edge and top."""
+    rng = np.random.default_rng(seed)
+    axis = np.array([0.0, 0.0, 1.0])
+    origin = np.array([0.8, -0.45, 0.3])
+    eye = np.array([-0.3, 0.15, 1.8])
+    w, h = 0.5, 0.7
+    ex, ey, ez = np.eye(3)
+    # door frame: x across from the hinge, y through the thickness (+y: front), z up; turned by
+    # 90 degrees about z so that the front faces the camera at state 0
+    Rz = rotation_about_axis(ez, math.pi / 2)
+    faces = [  # centre, outward normal, spanning unit vectors and sizes
+        (np.array([w / 2, thick / 2, h / 2]), ey, ex, ez, w, h),
+        (np.array([w / 2, -thick / 2, h / 2]), -ey, ex, ez, w, h),
+        (np.array([w, 0.0, h / 2]), ex, ey, ez, thick, h),
+        (np.array([w / 2, 0.0, h]), ez, ex, ey, w, thick),
+    ]
+    states = np.radians(np.linspace(0.0, 100.0, n_frames))
+    clouds = []
+    for s in states:
+        R = rotation_about_axis(axis, s)
+        parts = []
+        for c, n, e1, e2, a, b in faces:
+            m = max(10, int(12000 * a * b))
+            uv = rng.uniform(-0.5, 0.5, (m, 2)) * [a, b]
+            p = (c + uv[:, :1] * e1 + uv[:, 1:] * e2) @ Rz.T + origin
+            p = rotate_about_line(p, axis, origin, s)
+            v = eye - p
+            cos = (v @ (R @ Rz @ n)) / np.linalg.norm(v, axis=1)
+            parts.append(p[cos > 0.15])  # faces seen at more than ~80 degrees are lost
+        post = origin + rng.uniform(-0.015, 0.015, (300, 3)) + rng.uniform(0, h, (300, 1)) * axis
+        cloud = np.vstack([*parts, post - 0.03 * ey])
+        clouds.append(cloud + rng.normal(0, noise, cloud.shape))
+    truth = Joint(JointType.REVOLUTE, axis, origin, 0.0, float(states[-1]))
+    return clouds, states, truth, eye
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_thick_door_seen_from_both_sides_with_view_point(seed):
+    """Past the camera's line of sight the door shows its back face, 30 mm behind the front face:
+    with the camera position the back face is matched as such (thickness fitted) and the hinge
+    comes out within a few mm; without it the front face is registered onto the back face and
+    the hinge moves by about a thickness (measured 13 to 29 mm on seeds 0-2, 0.5 to 1.1 with)."""
+    clouds, states, truth, eye = _thick_door_frames(seed=seed)
+    coarse = _coarse_from(truth, tilt_deg=3.0, shift_m=0.03)
+    errs = {}
+    for vp in (None, eye):
+        (j,), fs, info = refine_joints_from_clouds(
+            [coarse], clouds, view_point=vp, return_info=True
+        )
+        assert info.refined, info.reason
+        sign = 1.0 if j.axis @ truth.axis > 0 else -1.0
+        st = np.degrees(np.abs(sign * (fs[:, 0] - fs[0, 0]) - (states - states[0])))
+        errs[vp is None] = (
+            math.degrees(axis_angle_error(j.axis, truth.axis)),
+            line_to_line_distance(j.axis, j.origin, truth.axis, truth.origin),
+            float(np.median(st)),
+            info.thickness_m,
+        )
+    axis_deg, pos_m, state_deg, thick_m = errs[False]
+    assert axis_deg < 0.5 and pos_m < 0.004 and state_deg < 0.3
+    assert thick_m == pytest.approx(0.03, abs=0.005)
+    assert errs[True][1] > 0.008  # the bias the view point removes
+    assert math.isnan(errs[True][3])
+
+
+def test_view_point_per_frame_and_bad_shape():
+    clouds, states, truth = _tilted_door_frames(seed=8, n_frames=8)
+    eye = np.array([-0.3, 0.2, 1.8])
+    coarse = _coarse_from(truth, 10.0)
+    (j,), _fs = refine_joints_from_clouds([coarse], clouds, view_point=np.tile(eye, (8, 1)))
+    # a single sheet: no face to flip onto, nothing changes
+    assert math.degrees(axis_angle_error(j.axis, truth.axis)) < 0.5
+    assert line_to_line_distance(j.axis, j.origin, truth.axis, truth.origin) < 0.005
+    with pytest.raises(KinematicsError, match=r"view_point with shape \(3,\) or \(8, 3\)"):
+        refine_joints_from_clouds([coarse], clouds, view_point=np.zeros((7, 3)))

@@ -37,6 +37,28 @@ Measured (``benchmarks/eval_vision_sim.py``, Kinect noise): on noise-free frames
 segmentation the car door comes out within 0.02 degrees / 0.1 mm, so what remains with noise
 is the sensor's (depth terraces, edge blur).
 
+**The link's other face** (``view_point``, the camera position). A door that opens past the
+camera's line of sight (simulated: the dishwasher past 24 degrees, the cabinet door past 61)
+shows its back face, one door thickness (50 / 20 mm) behind the front face of the reference
+frame; nearest-surface matching registers one onto the other and moved the fitted axis by 20 to
+45 mm. With the camera position, every moved reference point is tested against each frame's
+camera: the sign of its moved normal (PCA normal oriented towards the reference frame's camera)
+against the direction to the camera. Points seen edge-on (``|cos| <= VIS_MARGIN``) are left out;
+in a frame where at least ``FLIP_SHARE`` of the points have turned well away (``cos <
+-FLIP_MARGIN``) the camera sees the link's other side, and those points are matched to the face
+behind them, one thickness farther along the normal: the thickness is one more parameter of
+the joint optimisation (started from a grid search that also re-searches those frames'
+states). Frames with fewer turned-away points (details that hide themselves) leave those points
+out. When no frame sees the other side, the view point is not used at all (leaving out what is
+seen edge-on measured no better on the car door). What remains weak: the thickness and the axis
+position trade off along the door's normal when the frames on each side of the line of sight
+span a small sweep (the cabinet door's back-face frames all rest near 80 degrees; dishwasher
+seeds 4 and 5 put the reference among the back-face frames at 43 to 76 degrees and the front
+ones at 0 to 15), and the Kinect noise then decides: cabinet door 3 to 13 mm, dishwasher seeds
+4-5 still 35 mm (0.1 to 3 mm on seeds 0-3). A point-to-point term (the door's outline), normal-
+space sampling of the reference points (handle, edges) and symmetric correspondences each fixed
+some seeds and broke others; they are not used.
+
 Serial chains (``joints[i].parent == i - 1``, e.g. the phone arm; ``single_joint=False``,
 ``refine_chains=True``, or ``chain_joints=n`` when the traces found fewer joints than the
 caller knows) are refined level by level: (a) the frames where the whole moving part moves
@@ -102,6 +124,22 @@ CHAIN_SECOND = 0.11
 #: state changes by more than this share of its range.
 COARSE_STILL = 0.02
 
+#: A moved reference point is seen edge-on, and left out, when the cosine between its moved normal
+#: and the direction to the camera is within this margin of 0; below it the point's face is turned
+#: away and the camera sees the link's other face (a door past the camera's line of sight).
+VIS_MARGIN = 0.1
+
+
+#: ... and the camera sees the link's other face there when the cosine is below minus this
+#: (the sensor loses surfaces seen at more than 70 degrees of incidence; the simulator drops them
+#: from 70 to 82 degrees), in a frame where at least ``FLIP_SHARE`` of the points turn away (a door
+#: past the camera's line of sight; fewer are details that hide themselves, which are left out).
+FLIP_MARGIN = 0.34
+FLIP_SHARE = 0.25
+
+#: Largest link thickness (distance between a face and the face behind it) searched [m].
+MAX_THICKNESS_M = 0.1
+
 #: The rest of a chain is refined on the frames whose root state lies within this many degrees
 #: (2 voxels for a prismatic root) of a frame where a child link moves.
 CHILD_ROOT_TOL_DEG = 3.0
@@ -137,6 +175,9 @@ class RefineInfo:
     chain_fraction : ndarray, shape (n_frames,)
         For a chain: share of the previous frame's moving points that one rigid motion moves
         onto frame k (NaN for the first usable frame and unusable ones); the rigid-step test.
+    thickness_m : float
+        With ``view_point``: the fitted distance from the reference face to the face behind it
+        (0 when no frame sees the link's other face); NaN without ``view_point`` or for a chain.
     """
 
     refined: bool = False
@@ -151,6 +192,7 @@ class RefineInfo:
     poses: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4, 4)))
     chain: list[RefineInfo] = field(default_factory=list)
     chain_fraction: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    thickness_m: float = math.nan
 
 
 # ----------------------------------------------------------------------------------------------
@@ -315,6 +357,94 @@ def _move(jtype: JointType, a: NDArray, o: NDArray, s: float, pts: NDArray) -> N
     return pts + s * a
 
 
+def _as_seen(
+    jtype: JointType,
+    a: NDArray,
+    o: NDArray,
+    ds: float,
+    pts: NDArray,
+    nrm: NDArray | None,
+    eye: NDArray | None,
+    t: float | None,
+) -> tuple[NDArray, NDArray | None, NDArray | None, NDArray | None]:
+    """Reference points moved by ``ds`` along the joint, as a camera at ``eye`` sees the link.
+
+    A point whose moved normal (``nrm``, oriented towards the reference frame's camera) turns away
+    from ``eye`` lies on a face the camera no longer sees; what it sees there is the link's other
+    face, ``t`` behind (a door of thickness ``t``): the point is moved there. Points seen edge-on
+    (``|cos| <= VIS_MARGIN``) are dropped, and so are the turned-away ones when ``t`` is None.
+    Returns the points (shape (n_kept, 3)), their moved
+    normals, the kept mask and the flipped mask (over the kept points); without ``eye`` or
+    ``nrm``, the moved points and three Nones (no visibility test: the behaviour without a view
+    point).
+    """
+    m = _move(jtype, a, o, ds, pts)
+    if eye is None or nrm is None:
+        return m, None, None, None
+    nk = nrm @ _rodrigues(a, ds).T if jtype is JointType.REVOLUTE else nrm
+    v = eye - m
+    c = np.einsum("ij,ij->i", nk, v) / np.maximum(np.linalg.norm(v, axis=1), 1e-12)
+    flip = c < -FLIP_MARGIN
+    if t is None or flip.sum() < FLIP_SHARE * len(c):
+        flip[:] = False  # a detail turned away (self-occlusion), not the link's other side
+    keep = (c > VIS_MARGIN) | flip
+    flip = flip[keep]
+    m, nk = m[keep], nk[keep]
+    if t and flip.any():
+        m[flip] -= t * nk[flip]
+    return m, nk, keep, flip
+
+
+def _orient(nrm: NDArray, pts: NDArray, eye: NDArray | None) -> NDArray:
+    """Normals turned towards ``eye`` (unchanged without one)."""
+    if eye is None:
+        return nrm
+    sign = np.sign(np.einsum("ij,ij->i", nrm, eye - pts))
+    return nrm * np.where(sign == 0, 1.0, sign)[:, None]
+
+
+def _thickness(jtype, a, o, s, src, nrm, eyes, frames, ref, voxel, tau) -> tuple[float, NDArray]:
+    """The link's thickness behind its reference face, from the frames that see its other face
+    (:func:`_as_seen`): the offset (grid of half voxels up to ``MAX_THICKNESS_M``) that brings
+    the turned-away points nearest those frames' clouds (trimmed mean), each frame's state
+    searched along with it (within 6 degrees or 2 voxels of its current value: those frames'
+    states are the least certain ones before the thickness is known). Returns the thickness (0
+    when no frame has 10 turned-away points) and the states (changed for those frames only)."""
+    sub = src[:: max(1, len(src) // 200)]
+    nsub = nrm[:: max(1, len(src) // 200)]
+    grid = np.arange(0.0, MAX_THICKNESS_M + 1e-9, 0.5 * voxel)
+    rev = jtype is JointType.REVOLUTE
+    win = np.radians(np.arange(-6.0, 6.01, 0.5)) if rev else np.arange(-2.0, 2.01, 0.25) * voxel
+    costs, best, ks = [], [], []
+    for k in range(len(frames)):
+        if frames[k] is None or k == ref or not np.isfinite(s[k]):
+            continue
+        flip0 = _as_seen(jtype, a, o, s[k] - s[ref], sub, nsub, eyes[k], 0.0)[3]
+        if flip0 is None or flip0.sum() < 10:
+            continue
+        ck = np.full((len(grid), len(win)), np.inf)
+        for i_g, dg in enumerate(win):
+            m, nk, _keep, flip = _as_seen(jtype, a, o, s[k] + dg - s[ref], sub, nsub, eyes[k], 0.0)
+            if flip.sum() < 10:
+                continue
+            for i_t, t in enumerate(grid):
+                d = frames[k].tree.query(m[flip] - t * nk[flip], k=1, distance_upper_bound=tau)[0]
+                d = np.minimum(d, tau)
+                h = max(1, len(d) // 2)
+                ck[i_t, i_g] = float(np.mean(np.partition(d, h - 1)[:h]))
+        ks.append(k)
+        costs.append(ck.min(axis=1))
+        best.append(win[np.argmin(ck, axis=1)])
+    s = s.copy()
+    if not ks:
+        return 0.0, s
+    tot = np.sum([np.where(np.isfinite(c), c, tau) for c in costs], axis=0)
+    i_t = int(np.argmin(tot))
+    for k, b in zip(ks, best, strict=True):
+        s[k] = s[k] + b[i_t]
+    return float(grid[i_t]), s
+
+
 def _trim_cost(p: NDArray, tree: cKDTree, tau: float, keep: float = 0.7) -> float:
     """Symmetric trimmed distance between moved points ``p`` and a target (its tree): the mean of
     the smallest ``keep`` share of the nearest-neighbour distances (capped at tau) both ways, so
@@ -391,16 +521,32 @@ def _best_along_screw(
 
 
 def _local_states(
-    jtype, a, o, s, src, frames, ref, voxel, tau, orders, window, predict: frozenset = frozenset()
+    jtype,
+    a,
+    o,
+    s,
+    src,
+    frames,
+    ref,
+    voxel,
+    tau,
+    orders,
+    window,
+    predict: frozenset = frozenset(),
+    sight: tuple | None = None,
 ) -> NDArray:
     """Search every frame's state on a 1-D grid within ``window`` of a centre, frame after frame
     in time order outward from the reference: the centre is the frame's current state, or for
     the frames in ``predict`` (and unknown ones) the previous frame's state plus its last step.
     A local window, not a global grid: a frame that shows little of the link (a door seen edge-on)
-    matches many states, and only continuity in time tells them apart."""
+    matches many states, and only continuity in time tells them apart. ``sight``: (normals of
+    ``src``, per-frame eyes, thickness) for :func:`_as_seen`, or None."""
     s = s.copy()
     step = math.radians(0.5) if jtype is JointType.REVOLUTE else voxel / 4
     sub = src[:: max(1, len(src) // 150)]
+    nsub, eyes, thick = (None, None, 0.0) if sight is None else sight
+    if nsub is not None:
+        nsub = nsub[:: max(1, len(src) // 150)]
     for order in orders:
         hist = [ref]
         for k in order:
@@ -413,8 +559,11 @@ def _local_states(
             else:
                 centre = s[k]
 
-            def cost(g: float, f=f) -> float:
-                return _trim_cost(_move(jtype, a, o, g - s[ref], sub), f.tree, tau)
+            eye = None if eyes is None else eyes[k]
+
+            def cost(g: float, f=f, eye=eye) -> float:
+                m = _as_seen(jtype, a, o, g - s[ref], sub, nsub, eye, thick)[0]
+                return _trim_cost(m, f.tree, tau) if len(m) else tau
 
             coarse = centre + np.arange(-window, window + step, 4 * step)
             c = np.array([cost(g) for g in coarse])
@@ -441,40 +590,59 @@ def _optimise(
     voxel: float,
     radii: list[float],
     src_nrm: NDArray | None = None,
-) -> tuple[NDArray, NDArray, NDArray, float, float]:
+    eyes: NDArray | None = None,
+    thick: float | None = 0.0,
+) -> tuple[NDArray, NDArray, NDArray, float, float, float | None]:
     """Axis, origin and states (``s[ref]`` fixed) minimising the robust point-to-plane distance
     of the moved reference points to every frame, along ``src_nrm`` (the reference points'
-    normals, moved with them) or else the frame's normals at the correspondences. Returns
-    (axis, origin, states, rms, inliers)."""
+    normals, moved with them) or else the frame's normals at the correspondences.
+
+    With ``eyes`` (camera position per frame, shape (n_frames, 3)) and ``src_nrm`` (oriented
+    towards the reference frame's camera), each frame sees each moved point as
+    :func:`_as_seen` says: points seen edge-on are left out, and points whose face has turned
+    away are matched to the face behind, ``thick`` farther, with ``thick`` optimised with the
+    joint (a door's front face registered onto its back face, one thickness away, biased the
+    axis position by 20 to 45 mm); with ``thick=None`` they are left out. Returns (axis, origin,
+    states, rms, inliers, thickness)."""
     K = len(frames)
     use = [k for k in range(K) if frames[k] is not None and k != ref and np.isfinite(s0[k])]
     a, o, s = a0.copy(), o0.copy(), s0.copy()
     rev = jtype is JointType.REVOLUTE
     n_geo = 4 if rev else 2
     rms = inl = math.nan
+    sighted = eyes is not None and src_nrm is not None
     for rad in radii:
         e1, e2 = _perp_basis(a)
         # correspondences at the current estimate
         pairs = []
         n_in = n_all = 0
         for k in use:
-            p = _move(jtype, a, o, s[k] - s[ref], src)
+            p, nk, keep, flip = _as_seen(
+                jtype, a, o, s[k] - s[ref], src, src_nrm, eyes[k] if sighted else None, thick
+            )
             d, j = frames[k].tree.query(p, k=1, distance_upper_bound=rad)
             ok = np.isfinite(d)
             n_in += int(ok.sum())
             n_all += len(p)
             if ok.sum() >= 3:
+                kidx = np.flatnonzero(keep) if keep is not None else np.arange(len(p))
+                fl_all = flip.astype(np.float64) if flip is not None else np.zeros(len(p))
                 if src_nrm is None:  # the frame's normals
                     nt = frames[k].nrm[j[ok]]
                 else:  # the reference's, moved with the link (fixed during the step)
-                    nt = src_nrm[ok] @ _rodrigues(a, s[k] - s[ref]).T if rev else src_nrm[ok]
-                pairs.append((k, np.flatnonzero(ok), frames[k].pts[j[ok]], nt))
+                    if nk is None:
+                        nk = src_nrm @ _rodrigues(a, s[k] - s[ref]).T if rev else src_nrm
+                    nt = nk[ok]
+                ii, q, fl = kidx[ok], frames[k].pts[j[ok]], fl_all[ok]
+                pairs.append((k, ii, q, nt, fl))
         inl = n_in / max(n_all, 1)
         if not pairs:
             break
-        n_par = n_geo + len(pairs)
+        # the thickness is a parameter when enough matched points see the other face
+        fit_t = sighted and thick is not None and sum(float(pr[4].sum()) for pr in pairs) >= 20
+        n_par = n_geo + len(pairs) + int(fit_t)
         rows = np.cumsum([0] + [len(pr[1]) for pr in pairs])
-        blocks = [(src[ii], q, n) for _k, ii, q, n in pairs]
+        blocks = [(src[ii], q, n, fl) for _k, ii, q, n, fl in pairs]
 
         def unpack(x: NDArray, a=a, o=o, e1=e1, e2=e2) -> tuple[NDArray, NDArray]:
             ax = a + x[0] * e1 + x[1] * e2
@@ -482,16 +650,27 @@ def _optimise(
             org = o + (x[2] * e1 + x[3] * e2 if rev else 0.0)
             return ax, org
 
-        def resid(x: NDArray, blocks=blocks, unpack=unpack) -> NDArray:
+        def resid(
+            x: NDArray, blocks=blocks, unpack=unpack, fit_t=fit_t, th0=thick or 0.0
+        ) -> NDArray:
             ax, org = unpack(x)
+            th = x[-1] if fit_t else th0
             out = []
-            for i, (p, q, n) in enumerate(blocks):
+            for i, (p, q, n, fl) in enumerate(blocks):
                 m = _move(jtype, ax, org, x[n_geo + i], p)
-                out.append(np.einsum("ij,ij->i", n, m - q))
+                # a point matched to the face behind lies ``th`` farther along -n
+                out.append(np.einsum("ij,ij->i", n, m - q) - th * fl)
             return np.concatenate(out)
 
         def jac(
-            x: NDArray, blocks=blocks, unpack=unpack, rows=rows, e1=e1, e2=e2, n_par=n_par
+            x: NDArray,
+            blocks=blocks,
+            unpack=unpack,
+            rows=rows,
+            e1=e1,
+            e2=e2,
+            n_par=n_par,
+            fit_t=fit_t,
         ) -> NDArray:
             J = np.zeros((rows[-1], n_par))
             r0 = resid(x)
@@ -500,8 +679,10 @@ def _optimise(
                 xh[c] += 1e-6
                 J[:, c] = (resid(xh) - r0) / 1e-6
             ax, org = unpack(x)
-            for i, (p, _q, n) in enumerate(blocks):
+            for i, (p, _q, n, fl) in enumerate(blocks):
                 sl = slice(rows[i], rows[i + 1])
+                if fit_t:
+                    J[sl, -1] = -fl
                 if rev:
                     R = _rodrigues(ax, x[n_geo + i])
                     v = (p - org) @ R.T
@@ -513,14 +694,18 @@ def _optimise(
             return J
 
         x0 = np.zeros(n_par)
-        x0[n_geo:] = [s[k] - s[ref] for k, *_r in pairs]
+        x0[n_geo : n_geo + len(pairs)] = [s[k] - s[ref] for k, *_r in pairs]
+        if fit_t:
+            x0[-1] = thick
         xs, r = _irls(resid, jac, x0, voxel)
         a, o = unpack(xs)
         for i, (k, *_r) in enumerate(pairs):
             s[k] = s[ref] + xs[n_geo + i]
+        if fit_t:
+            thick = float(np.clip(xs[-1], 0.0, MAX_THICKNESS_M))
         s = _wrap(jtype, s, ref)
         rms = float(np.sqrt(np.mean(r**2))) if len(r) else math.nan
-    return a, o, s, rms, inl
+    return a, o, s, rms, inl, thick
 
 
 # ----------------------------------------------------------------------------------------------
@@ -620,10 +805,21 @@ def _moving_mask_free(
 
 
 def _moving_mask_joint(
-    jtype, a, o, s, ref_pts: NDArray, frames, ref: int, voxel: float, n_test: int = 4
+    jtype,
+    a,
+    o,
+    s,
+    ref_pts: NDArray,
+    frames,
+    ref: int,
+    voxel: float,
+    n_test: int = 4,
+    sight: tuple | None = None,
 ) -> NDArray:
     """Reference points the joint's motion explains better than staying static (median over the
-    frames whose states differ most from the reference's), by half a voxel."""
+    frames whose states differ most from the reference's), by half a voxel. ``sight``: (normals
+    of ``ref_pts``, per-frame eyes, thickness): moved points are placed as :func:`_as_seen`
+    says (points seen edge-on are not moved)."""
     cand = [
         k for k in range(len(frames)) if frames[k] is not None and k != ref and np.isfinite(s[k])
     ]
@@ -633,7 +829,14 @@ def _moving_mask_joint(
     d_st, d_mv = [], []
     for k in cand:
         d_st.append(frames[k].tree.query(ref_pts, k=1)[0])
-        d_mv.append(frames[k].tree.query(_move(jtype, a, o, s[k] - s[ref], ref_pts), k=1)[0])
+        m = _move(jtype, a, o, s[k] - s[ref], ref_pts)
+        if sight is not None:
+            seen, _nk, keep, _fl = _as_seen(
+                jtype, a, o, s[k] - s[ref], ref_pts, sight[0], sight[1][k], sight[2]
+            )
+            if keep is not None:
+                m[keep] = seen
+        d_mv.append(frames[k].tree.query(m, k=1)[0])
     return np.median(d_st, axis=0) - np.median(d_mv, axis=0) > 0.5 * voxel
 
 
@@ -837,7 +1040,16 @@ def _refine_chain(
             c = c[st_tree.query(c, k=1)[0] > 1.5 * voxel]
         unrooted.append(_move(t0, a0, o0, -s0[k], c) if len(c) else empty)
     sub = [dataclasses.replace(j, parent=j.parent - 1) for j in joints[1:]]
-    rest, s_rest, i_rest = refine_joints_from_clouds(sub, unrooted, None, **kw)
+    kw_rest = dict(kw)
+    if kw.get("view_point") is not None:  # the cameras with the root's motion undone as well
+        eyes = np.asarray(kw["view_point"], dtype=np.float64)
+        kw_rest["view_point"] = np.array(
+            [
+                _move(t0, a0, o0, -s0[k], eyes[k][None])[0] if np.isfinite(s0[k]) else eyes[k]
+                for k in range(K)
+            ]
+        )
+    rest, s_rest, i_rest = refine_joints_from_clouds(sub, unrooted, None, **kw_rest)
     info.chain.append(i_rest)
     if not i_rest.refined:
         info.reason = (
@@ -887,6 +1099,7 @@ def refine_joints_from_clouds(
     return_info: bool = False,
     refine_chains: bool = True,
     chain_joints: int | None = None,
+    view_point: ArrayLike | None = None,
 ) -> tuple[list[Joint], NDArray[np.float64]] | tuple[list[Joint], NDArray[np.float64], RefineInfo]:
     """Refine a coarse (node-trace) joint on the per-frame object clouds.
 
@@ -927,6 +1140,15 @@ def refine_joints_from_clouds(
         Refine as a serial chain of this many joints even when ``joints`` holds fewer (the node
         traces often miss a link; the caller may know better). The missing joints are copies of
         the last one, children of the previous.
+    view_point : array-like, shape (3,) or (n_frames, 3), optional
+        Camera position in the clouds' frame (``T_cam2world[:3, 3]``), one for all frames or one
+        per frame. With it, each frame is matched only with the reference points whose face it
+        sees (by the sign of the moved normal against the direction to the camera); points whose
+        face has turned away (a door opened past the camera's line of sight shows its back face)
+        are matched to the face behind them, one fitted thickness away, and points seen edge-on
+        are left out. Without it (the former behaviour) every point is matched to the nearest
+        surface, which registers a door's front face onto its back face and moves the axis by
+        up to a thickness (measured: 20 to 45 mm on the simulated cabinet door and dishwasher).
 
     Returns
     -------
@@ -957,6 +1179,17 @@ def refine_joints_from_clouds(
                 f"Expected frame_states with shape ({K}, {n_j}), got {np.shape(frame_states)}"
             )
     cl = [check_points(c, f"object cloud of frame {i}") for i, c in enumerate(clouds)]
+    eyes = None
+    if view_point is not None:
+        vp = np.asarray(view_point, dtype=np.float64)
+        if vp.shape == (3,):
+            vp = np.tile(vp, (K, 1))
+        if vp.shape != (K, 3) or not np.isfinite(vp).all():
+            raise KinematicsError(
+                f"Expected view_point with shape (3,) or ({K}, 3), finite, got shape "
+                f"{np.shape(view_point)}; pass the camera position T_cam2world[:3, 3]"
+            )
+        eyes = vp
     info = RefineInfo(poses=np.full((K, 4, 4), np.nan))
 
     def done(js, fs):
@@ -1015,6 +1248,7 @@ def refine_joints_from_clouds(
             min_frame_points=min_frame_points,
             random_state=random_state,
             return_info=True,
+            view_point=eyes,
         )
         cs = fs_in if fs_in.shape[1] == n_chain else None
         res = _refine_chain(chain_in, cl, frames, usable, voxel, info, kw, rng, max_points, cs)
@@ -1042,6 +1276,8 @@ def refine_joints_from_clouds(
     if mov.sum() < 10:
         info.reason = f"only {int(mov.sum())} reference points move (need 10)"
         return done(joints, fs_in)
+
+    raw_tree = cKDTree(cl[ref])
 
     def pick(mask: NDArray) -> NDArray:
         idx = np.flatnonzero(mask)
@@ -1081,23 +1317,71 @@ def refine_joints_from_clouds(
     s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win, frozenset(small))
 
     # --- stage 3: joint optimisation, moving points re-chosen once ----------------------------
+    if eyes is not None:
+        # the view point matters where a frame sees the link's other face (a door past the
+        # camera's line of sight); elsewhere leaving out what a frame sees edge-on or what hides
+        # itself measured no better (car door, 6 seeds: 2.5 -> 5.3 mm median), so it is not done
+        sn0 = _orient(_normals(src, SRC_NORMAL_K, cl[ref]), src, eyes[ref])
+        other_side = [
+            k
+            for k in usable
+            if k != ref
+            and np.isfinite(s[k])
+            and _as_seen(jtype, a, o, s[k] - s[ref], src, sn0, eyes[k], 0.0)[3].any()
+        ]
+        if not other_side:
+            eyes = None
+            info.thickness_m = 0.0
     radii = [4 * voxel, 3 * voxel, 2 * voxel, 1.5 * voxel, 1.5 * voxel]
     s = _wrap(jtype, s, ref)
-    raw_tree = cKDTree(cl[ref])
-    sn = _normals(src, SRC_NORMAL_K, cl[ref], raw_tree)
-    a, o, s, rms, inl = _optimise(jtype, a, o, s, src, targets, ref, voxel, radii, sn)
+    eye_ref = None if eyes is None else eyes[ref]
+
+    def src_normals(p: NDArray) -> NDArray:
+        return _orient(_normals(p, SRC_NORMAL_K, cl[ref], raw_tree), p, eye_ref)
+
+    sn = src_normals(src)
+    thick = 0.0
+    if eyes is not None:
+        # the other face's offset (and the states of the frames that see it: free rigid ICP
+        # registered the reference face onto the other face there), so that their first
+        # correspondences fall within the search radius
+        thick, s = _thickness(jtype, a, o, s, src, sn, eyes, targets, ref, voxel, tau)
+        s = _local_states(
+            jtype, a, o, s, src, targets, ref, voxel, tau, orders, win, sight=(sn, eyes, thick)
+        )
+    a, o, s, rms, inl, thick = _optimise(
+        jtype, a, o, s, src, targets, ref, voxel, radii, sn, eyes, thick
+    )
     win2 = math.radians(8.0) if rev else 2 * voxel
-    s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2)
-    a, o, s, rms, inl = _optimise(jtype, a, o, s, src, targets, ref, voxel, radii[2:], sn)
-    mov2 = _moving_mask_joint(jtype, a, o, s, ref_pts, frames, ref, voxel)
+    sight = None if eyes is None else (sn, eyes, thick)
+    s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2, sight=sight)
+    a, o, s, rms, inl, thick = _optimise(
+        jtype, a, o, s, src, targets, ref, voxel, radii[2:], sn, eyes, thick
+    )
+    sight_ref = None if eyes is None else (src_normals(ref_pts), eyes, thick)
+    mov2 = _moving_mask_joint(jtype, a, o, s, ref_pts, frames, ref, voxel, sight=sight_ref)
     if mov2.sum() >= 10:
         src = pick(mov2)
         targets = _moving_targets(frames, ref, ref_pts[~mov2], voxel)
-        s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2)
-        sn = _normals(src, SRC_NORMAL_K, cl[ref], raw_tree)
-        a, o, s, rms, inl = _optimise(
-            jtype, a, o, s, src, targets, ref, voxel, [2 * voxel, 1.5 * voxel, 1.5 * voxel], sn
+        sn = src_normals(src)
+        sight = None if eyes is None else (sn, eyes, thick)
+        s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2, sight=sight)
+        a, o, s, rms, inl, thick = _optimise(
+            jtype,
+            a,
+            o,
+            s,
+            src,
+            targets,
+            ref,
+            voxel,
+            [2 * voxel, 1.5 * voxel, 1.5 * voxel],
+            sn,
+            eyes,
+            thick,
         )
+    if eyes is not None:
+        info.thickness_m = thick
     info.n_moving = len(src)
     info.explained_fraction = float((mov & mov2).sum() / max(mov.sum(), 1))
     info.rms_m, info.inlier_fraction = rms, inl
