@@ -304,9 +304,7 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
         res["n_joints"] = model.n_joints
         res["true_n_joints"] = len(gt_joints)
         res["joint_count_correct"] = model.n_joints == len(gt_joints)
-        res["vision_joint_count"] = (
-            None if rep.trace_analysis is None else int(rep.trace_analysis.count.n_joints)
-        )
+        res["vision_joint_count"] = rep.vision_joint_count
         res["vision_joint_count_correct"] = res["vision_joint_count"] == len(gt_joints)
         demo_states = (
             np.concatenate([d.state for d in rec.ground_truth.demos])

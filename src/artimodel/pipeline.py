@@ -140,6 +140,9 @@ class BuildReport:
     frame_indices : ndarray, shape (n_used,)
     traces : ndarray, shape (n_used, n_tracks, 3)
     trace_analysis : artimodel.kinematics.TraceAnalysis or None
+    vision_joint_count : int or None
+        Joint count from the skeleton node traces alone (``kinematics.analyse_traces``), before
+        the demonstrations are consulted; None without traces.
     trace_joints : list of Joint
         Joints fitted to the skeleton node traces (vision only).
     demo_fit : artimodel.kinematics.JointFit or None
@@ -159,6 +162,7 @@ class BuildReport:
     frame_indices: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     traces: NDArray[np.float64] | None = None
     trace_analysis: Any = None
+    vision_joint_count: int | None = None
     trace_joints: list[Joint] = field(default_factory=list)
     demo_fit: Any = None
     demo_path_score: float = math.nan
@@ -315,11 +319,33 @@ def build_model(
     node_sets = [
         o.skeleton.nodes if o.skeleton is not None else np.zeros((0, 3)) for o in rep.observations
     ]
+    if demos:
+        rep.demo_fit = fit_joint_from_demos(
+            [d.position for d in demos],
+            method=params.joint_method,
+            random_state=params.random_state,
+        )
+        rep.demo_path_score = path_score(
+            rep.demo_fit, np.concatenate([d.position for d in demos]), keep=1.0
+        )
+    single_explains = rep.demo_fit is not None and rep.demo_path_score <= params.max_path_score
     n_joints = 1 if demos else 0
     if n_good >= 2:
         rep.traces = track_nodes(node_sets)
         try:
             rep.trace_analysis = analyse_traces(rep.traces, method=params.joint_method)
+            rep.vision_joint_count = int(rep.trace_analysis.count.n_joints)
+            if rep.vision_joint_count == 1 and rep.demo_fit is not None and not single_explains:
+                # the traces' one-joint test merged links that the demonstrations show are not
+                # one joint: the handle path leaves every single joint's path
+                apart = analyse_traces(rep.traces, method=params.joint_method, one_joint_test=False)
+                if apart.count.n_joints > 1:
+                    rep.notes.append(
+                        "one joint moves every skeleton node, but it explains the demonstrated "
+                        f"handle path only to {100 * rep.demo_path_score:.1f}% of its travel: the "
+                        f"traces' {apart.count.n_joints} links are kept apart"
+                    )
+                    rep.trace_analysis = apart
             rep.trace_joints = list(rep.trace_analysis.joints)
             n_joints = int(rep.trace_analysis.count.n_joints)
         except KinematicsError as exc:
@@ -352,16 +378,6 @@ def build_model(
         )
     report(progress, "joints", 0.5)
     joints: list[Joint]
-    if demos:
-        rep.demo_fit = fit_joint_from_demos(
-            [d.position for d in demos],
-            method=params.joint_method,
-            random_state=params.random_state,
-        )
-        rep.demo_path_score = path_score(
-            rep.demo_fit, np.concatenate([d.position for d in demos]), keep=1.0
-        )
-    single_explains = rep.demo_fit is not None and rep.demo_path_score <= params.max_path_score
     if n_joints > 1 and single_explains:
         rep.notes.append(
             f"node traces suggest {n_joints} moving links, but one joint explains the "
