@@ -384,7 +384,13 @@ def _reference(cache: str, path: str) -> None:
             if e is not None:
                 acc.append(e)
     js = np.array(js)
-    mm = lambda v: f"{1e3 * np.max(v):.3f}" if v else "-"  # noqa: E731
+
+    def mm(v):
+        if not v:
+            return "-"
+        q = 1e3 * np.percentile(v, [50, 90, 100])
+        return f"{q[2]:.3f} (median {q[0]:.3f}, 90 % {q[1]:.3f})"
+
     print(f"\nagreement with the reference {ref} ({n} frames of {cache})")
     print(
         f"  object pixels: Jaccard median {np.median(js):.4f}, min {js.min():.4f}, "

@@ -69,6 +69,15 @@ class SkeletonParams:
         ... for plates (r is half the short side there).
     circle_refine : bool
         Move pipe lines onto the tube axis by a circle fit (see module docstring).
+    max_frame_points : int or None
+        The object scale's principal frame and robust extents (an SVD and percentiles) come
+        from a seeded random subset of at most this many object points (5k give the two long
+        extents to ~2 % and the thickness to ~10 % on a car-door frame; ~2.5 ms less on its 32k
+        points). Its random draws (r, normals) and the voxel working cloud still sample every
+        point: r, and with it every neighbourhood, stays what the whole cloud gives (a capped
+        cloud's r is another random draw, and on a 1.0 x 0.9 m plate one draw in ~20 flips the
+        line to the short axis). ``Skeleton.extent`` uses every point. None: every point
+        everywhere.
     """
 
     field: FieldParams = field(default_factory=FieldParams)
@@ -87,8 +96,16 @@ class SkeletonParams:
     node_merge_factor: float = 2.0
     plate_node_merge_factor: float = 0.3
     circle_refine: bool = True
+    max_frame_points: int | None = 5000
 
     def __post_init__(self) -> None:
+        if self.max_frame_points is not None and not (
+            isinstance(self.max_frame_points, (int, np.integer)) and self.max_frame_points >= 100
+        ):
+            raise InputError(
+                f"Expected max_frame_points to be None or an integer >= 100, got "
+                f"{self.max_frame_points!r}"
+            )
         for name in (
             "cluster_angle_deg",
             "cluster_link_factor",
@@ -175,6 +192,26 @@ def _skeletal_points(vf: VectorField, params: SkeletonParams, tree: cKDTree) -> 
         # every k-th point in the working cloud's order (its voxel order in the object's own
         # principal frame, so the subset moves with the object)
         src = W[:: max(1, int(np.ceil(n / 600)))]
+        a = v[0]
+        if np.all(np.abs(v @ a) >= 1.0 - 1e-12):
+            # one direction (up to sign) for the whole plate (vector_field.plate_axis): the cut
+            # of W_n holds the src_m with |src_m . a - W_n . a| <= d, a window of src sorted by
+            # src . a: counts and sums from prefix sums (the dense (n, n_src) test below, without
+            # its (n, n_src) arrays; the same centroids to rounding)
+            sa = src @ a
+            order = np.argsort(sa, kind="stable")
+            ss = np.take(sa, order)
+            csum = np.zeros((len(src) + 1, 3))
+            np.cumsum(np.take(src, order, axis=0), axis=0, out=csum[1:])
+            wa = W @ a
+            lo = np.searchsorted(ss, wa - d, side="left")
+            hi = np.searchsorted(ss, wa + d, side="right")
+            cnt = (hi - lo).astype(np.float64)
+            out = (np.take(csum, hi, axis=0) - np.take(csum, lo, axis=0)) / np.maximum(cnt, 1)[
+                :, None
+            ]
+            out[cnt == 0] = np.nan
+            return out
         # |(src_m - W_n) . v_n| = |src_m . v_n - W_n . v_n|
         dist = np.abs(v @ src.T - np.einsum("ij,ij->i", W, v)[:, None])
         m = (dist <= d).astype(np.float64)
@@ -371,7 +408,7 @@ def extract_skeleton(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     pts = check_points(object_points, "object points")
-    vf = compute_vector_field(pts, params.field, base_normal)
+    vf = compute_vector_field(pts, params.field, base_normal, frame_points=_capped(pts, params))
     t1 = time.perf_counter()
     timings.update({f"field.{k}": v for k, v in vf.timings.items()})
     timings["vector_field"] = t1 - t0
@@ -528,6 +565,18 @@ def extract_skeleton(
     timings["topology"] = time.perf_counter() - t3
     timings["total"] = time.perf_counter() - t0
     return SkeletonResult(skeleton, vf, skel, labels, lines, timings)
+
+
+def _capped(points: NDArray[np.float64], params: SkeletonParams) -> NDArray[np.float64]:
+    """At most ``params.max_frame_points`` of the points: a seeded uniform random subset in the
+    input's order (the same indices for a rigidly moved copy of the cloud, so the skeleton moves
+    with it), shape (min(n_points, max_frame_points), 3)."""
+    m, n = params.max_frame_points, len(points)
+    if m is None or n <= m:
+        return points
+    rng = np.random.default_rng(params.field.random_state)
+    idx = np.sort(rng.choice(n, m, replace=False))
+    return np.take(points, idx, axis=0)
 
 
 def _principal_extents(points: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -283,7 +283,11 @@ def _principal(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArra
     return vt, hi - lo
 
 
-def estimate_scale(points: NDArray[np.float64], params: FieldParams | None = None) -> ObjectScale:
+def estimate_scale(
+    points: NDArray[np.float64],
+    params: FieldParams | None = None,
+    frame_points: NDArray[np.float64] | None = None,
+) -> ObjectScale:
     """The object's scale r and class from a cloud.
 
     r is the half-width of the object's cross-section, found as a fixed point of a multi-scale
@@ -305,13 +309,19 @@ def estimate_scale(points: NDArray[np.float64], params: FieldParams | None = Non
     Parameters
     ----------
     points : ndarray, shape (n_points, 3)
+    params : FieldParams, optional
+    frame_points : ndarray, shape (n_frame, 3), optional
+        A subset of ``points`` for the principal frame and the robust extents (an SVD and
+        percentiles of every point cost ~2.5 ms on a 30k-point cloud; a 5k random subset gives
+        the long extents to ~2 %, the thickness to ~10 %); default ``points``. The random draws
+        of r and of the normals still come from ``points``.
 
     Returns
     -------
     ObjectScale
     """
     params = params or FieldParams()
-    frame, extent = _principal(points)
+    frame, extent = _principal(points if frame_points is None else frame_points)
     n = len(points)
     rng = np.random.default_rng(params.random_state)
     sub = points if n <= 400 else np.take(points, rng.choice(n, 400, replace=False), axis=0)
@@ -1050,6 +1060,7 @@ def compute_vector_field(
     object_points: ArrayLike,
     params: FieldParams | None = None,
     base_normal: ArrayLike | None = None,
+    frame_points: ArrayLike | None = None,
 ) -> VectorField:
     """Scale, working cloud, normals, raw field, smoothed field.
 
@@ -1060,6 +1071,8 @@ def compute_vector_field(
     params : FieldParams, optional
     base_normal : array-like, shape (3,), optional
         Supporting-plane normal (``ObjectCloud.base_normal``) for the sign convention.
+    frame_points : array-like, shape (n_frame, 3), optional
+        Subset of the cloud for the scale's principal frame and extents (``estimate_scale``).
 
     Returns
     -------
@@ -1076,7 +1089,8 @@ def compute_vector_field(
 
     tm: dict[str, float] = {}
     t0 = time.perf_counter()
-    scale = estimate_scale(pts, params)
+    fp = None if frame_points is None else check_points(frame_points, "frame points", min_points=3)
+    scale = estimate_scale(pts, params, fp)
     r = scale.radius_m
     t1 = time.perf_counter()
     tm["scale"] = t1 - t0
