@@ -11,6 +11,7 @@ before the first and after the last motion are labelled ``"still"`` (0).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -97,6 +98,21 @@ def open_direction(states_list: list[ArrayLike], closed_state: float | None = No
     return 1 if total >= 0 else -1
 
 
+def _timed_states(t: ArrayLike, states: ArrayLike) -> tuple[NDArray, NDArray, float]:
+    """Checked times (n,) and states (n,), and the median sample interval [s] (NaN for fewer
+    than 2 samples)."""
+    t = np.asarray(t, dtype=np.float64).reshape(-1)
+    s = _check_states(states)
+    if len(t) != len(s):
+        raise HapticsError(f"Expected {len(s)} times for {len(s)} states, got {len(t)}")
+    if len(s) < 2:
+        return t, s, math.nan
+    dt = float(np.median(np.diff(t)))
+    if not dt > 0:
+        raise HapticsError("Expected strictly increasing times")
+    return t, s, dt
+
+
 def joint_velocity(t: ArrayLike, states: ArrayLike, window_s: float = 0.05) -> NDArray[np.float64]:
     """Joint velocity: slope of a local least-squares line over ``window_s`` (Savitzky-Golay).
 
@@ -113,15 +129,9 @@ def joint_velocity(t: ArrayLike, states: ArrayLike, window_s: float = 0.05) -> N
     velocity : ndarray, shape (n_samples,)
         [state unit / s]
     """
-    t = np.asarray(t, dtype=np.float64).reshape(-1)
-    s = _check_states(states)
-    if len(t) != len(s):
-        raise HapticsError(f"Expected {len(s)} times for {len(s)} states, got {len(t)}")
+    t, s, dt = _timed_states(t, states)
     if len(s) < 3:
         return np.zeros_like(s)
-    dt = float(np.median(np.diff(t)))
-    if not dt > 0:
-        raise HapticsError("Expected strictly increasing times")
     h = int(round(0.5 * window_s / dt))
     if h < 1 or len(s) < 2 * h + 1:
         return np.gradient(s, t)
@@ -158,15 +168,9 @@ def joint_acceleration(
     """
     from scipy.signal import savgol_filter
 
-    t = np.asarray(t, dtype=np.float64).reshape(-1)
-    s = _check_states(states)
-    if len(t) != len(s):
-        raise HapticsError(f"Expected {len(s)} times for {len(s)} states, got {len(t)}")
+    _, s, dt = _timed_states(t, states)
     if len(s) < 5:
         return np.zeros_like(s)
-    dt = float(np.median(np.diff(t)))
-    if not dt > 0:
-        raise HapticsError("Expected strictly increasing times")
     n = 2 * max(1, int(round(0.5 * window_s / dt))) + 1
     n = min(n, len(s) if len(s) % 2 else len(s) - 1)
     return savgol_filter(s, n, polyorder=2, deriv=2, delta=dt, mode="interp")

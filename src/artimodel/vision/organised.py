@@ -325,7 +325,7 @@ def object_cloud_organised(
     ObjectCloud
         ``input_mask`` / ``robot_mask`` index the valid pixels in row-major order.
     """
-    from .segmentation import ObjectCloud, PlaneInfo, _patch_extent
+    from .segmentation import ObjectCloud, PlaneInfo, _join_occluded_pieces, _patch_extent
 
     t0 = time.process_time()
     timings: dict[str, float] = {}
@@ -487,29 +487,12 @@ def object_cloud_organised(
             f"{int(round(sizes[best]))} voxels, fewer than min_cluster_points="
             f"{params.min_cluster_points}; the object may be out of view or part of a removed plane"
         )
-    chosen = {best}
     min_piece = max(params.min_cluster_points, params.min_piece_fraction * sizes[best])
     candidates = [int(k) for k in np.flatnonzero(sizes >= min_piece) if k != best]
-    if candidates and params.occlusion_gap_m > 0:
-        # the pieces' samples on a voxel-sized sub-grid suffice for a 12 cm gap
-        for _ in range(5):
-            sel = np.isin(lab, list(chosen)) & is_obj
-            tree = cKDTree(MP[sel])
-            added = False
-            for k in candidates:
-                if k in chosen:
-                    continue
-                d, _ = tree.query(
-                    MP[(lab == k) & is_obj],
-                    k=1,
-                    distance_upper_bound=params.occlusion_gap_m * 1.0001,
-                    workers=1,
-                )
-                if d.size and d.min() <= params.occlusion_gap_m:
-                    chosen.add(k)
-                    added = True
-            if not added:
-                break
+    # the pieces' samples on a voxel-sized sub-grid suffice for a 12 cm gap
+    chosen = _join_occluded_pieces(
+        MP[is_obj], lab[is_obj], best, candidates, params.occlusion_gap_m
+    )
     keep_s = np.zeros(n_s, dtype=bool)
     keep_s[members[np.isin(lab, list(chosen))]] = True
     t4 = time.process_time()

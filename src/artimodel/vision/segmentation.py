@@ -372,6 +372,44 @@ def _patch_extent(
 
 
 @single_blas_thread
+def _join_occluded_pieces(
+    points: NDArray[np.float64],
+    labels: NDArray[np.int64],
+    best: int,
+    candidates: list[int],
+    gap_m: float,
+    rounds: int = 5,
+) -> set[int]:
+    """The clusters kept with cluster ``best``: every candidate cluster that comes within
+    ``gap_m`` of a kept one (an occluder, such as the arm, splits the object into pieces), pass
+    after pass until none is added (at most ``rounds``).
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+    labels : ndarray, shape (n,), int
+        Cluster of each point.
+    """
+    chosen = {best}
+    if not candidates or gap_m <= 0:
+        return chosen
+    for _ in range(rounds):
+        tree = cKDTree(points[np.isin(labels, list(chosen))])
+        added = False
+        for k in candidates:
+            if k in chosen:
+                continue
+            d, _ = tree.query(
+                points[labels == k], k=1, distance_upper_bound=gap_m * 1.0001, workers=1
+            )
+            if d.size and d.min() <= gap_m:
+                chosen.add(k)
+                added = True
+        if not added:
+            break
+    return chosen
+
+
 def object_cloud_from_points(
     points_world: ArrayLike,
     params: SegmentationParams | None = None,
@@ -518,28 +556,12 @@ def object_cloud_from_points(
         )
     # pieces cut off by the arm's occlusion: merge clusters near the object (within
     # occlusion_gap_m) that are large enough, until none is added
-    chosen = {best}
     cobj = np.bincount(cinv[is_obj], minlength=len(coarse)) > 0
     min_piece = max(params.min_cluster_points, int(params.min_piece_fraction * sizes[best]))
     candidates = [int(k) for k in np.flatnonzero(sizes >= min_piece) if k != best]
-    if candidates and params.occlusion_gap_m > 0:
-        for _ in range(5):
-            tree = cKDTree(coarse[np.isin(clab, list(chosen)) & cobj])
-            added = False
-            for k in candidates:
-                if k in chosen:
-                    continue
-                d, _ = tree.query(
-                    coarse[(clab == k) & cobj],
-                    k=1,
-                    distance_upper_bound=params.occlusion_gap_m * 1.0001,
-                    workers=1,
-                )
-                if d.size and d.min() <= params.occlusion_gap_m:
-                    chosen.add(k)
-                    added = True
-            if not added:
-                break
+    chosen = _join_occluded_pieces(
+        coarse[cobj], clab[cobj], best, candidates, params.occlusion_gap_m
+    )
     # the object: the non-robot points of the chosen clusters' voxels (a voxel the robot holds
     # for the most part still gives its object points)
     keep = np.zeros(n_vox, dtype=bool)
