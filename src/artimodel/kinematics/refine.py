@@ -891,6 +891,20 @@ def _search_state(jtype, a, o, centre, window, pts, frame: _Frame, voxel, tau, k
     return g
 
 
+def _longest_run(rigid_step: NDArray[np.bool_]) -> tuple[int, int]:
+    """First and last index of the longest run of items joined by rigid steps (``rigid_step[i]``:
+    item i - 1 to item i is rigid; the earliest run wins a tie)."""
+    runs, start = [], None
+    for i in range(len(rigid_step)):
+        if i > 0 and rigid_step[i]:
+            continue
+        if start is not None:
+            runs.append((start, i - 1))
+        start = i
+    runs.append((start, len(rigid_step) - 1))
+    return max(runs, key=lambda r: (r[1] - r[0], -r[0]))
+
+
 def _refine_chain(
     joints: list[Joint],
     cl: list[NDArray],
@@ -955,22 +969,26 @@ def _refine_chain(
     )
     info.chain_fraction = np.full(K, np.nan)
     info.chain_fraction[usable] = step_frac
-    if coarse_states is not None and np.isfinite(coarse_states[usable][:, 1:]).all():
+    lo, hi = _longest_run(rigid_step)
+    if coarse_states is not None and np.isfinite(coarse_states[usable]).all():
         # the coarse (node-trace) states of the child joints, when given, decide instead: a
-        # step is rigid while no child state changes by more than 2 % of its range
-        c = coarse_states[usable][:, 1:]
-        rng_c = np.maximum(np.ptp(c, axis=0), 1e-9)
-        dc = np.abs(np.diff(c, axis=0)) / rng_c
-        rigid_step = np.concatenate([[False], np.all(dc <= COARSE_STILL, axis=1)])
-    runs, start = [], None  # runs of frames joined by rigid steps
-    for i in range(len(usable)):
-        if i > 0 and rigid_step[i]:
-            continue
-        if start is not None:
-            runs.append((start, i - 1))
-        start = i
-    runs.append((start, len(usable) - 1))
-    lo, hi = max(runs, key=lambda r: (r[1] - r[0], -r[0]))
+        # step is rigid while no child state changes by more than 2 % of its range; unless the
+        # root barely moves over their run (less than the data's run and a sweep too small to
+        # type a revolute root: coarse child states that wander while the child rests, as a
+        # misplaced coarse axis makes them, cut the root's frames short)
+        c = coarse_states[usable]
+        rng_c = np.maximum(np.ptp(c[:, 1:], axis=0), 1e-9)
+        dc = np.abs(np.diff(c[:, 1:], axis=0)) / rng_c
+        c_lo, c_hi = _longest_run(np.concatenate([[False], np.all(dc <= COARSE_STILL, axis=1)]))
+        root_move = np.ptp(c[c_lo : c_hi + 1, 0]), np.ptp(c[lo : hi + 1, 0])
+        small = (
+            joints[0].type is JointType.REVOLUTE
+            and math.degrees(root_move[0]) < kw["min_sweep_deg"]
+            and root_move[1] > root_move[0]
+            and hi - lo + 1 < len(usable)  # the data's run leaves frames where a child moves
+        )
+        if not small:
+            lo, hi = c_lo, c_hi
     rigid = usable[lo : hi + 1]
     others = [k for k in usable if k not in set(rigid)]
     if len(rigid) < 3 or not others:
