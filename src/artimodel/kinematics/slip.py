@@ -65,6 +65,8 @@ def _detrend(values: NDArray, design: list[NDArray]) -> NDArray:
 
 
 def _usable(joint: Joint, demo: NDArray) -> bool:
+    """Does the demonstration (n, 3) open and close: its state return from its farthest excursion
+    by at least ``MIN_RETURN_FRACTION`` of it?"""
     s = joint_state_from_points(joint, demo)
     peak = int(np.argmax(np.abs(s - s[0])))
     excursion = abs(s[peak] - s[0])
@@ -87,8 +89,8 @@ def refit_for_hand_slip(joint: Joint, demos: list[ArrayLike]) -> tuple[Joint, di
     joint : Joint
         A new joint: axis and origin refitted, reference point the first sample projected onto
         the joint's path, limits the demonstrated state range (the axis sign makes the motion
-        mostly positive, as ``fit_joint``). The input joint
-        itself when it is rigid or no demonstration opens and closes.
+        mostly positive, as ``fit_joint``). The input joint itself when it is rigid or no
+        demonstration opens and closes.
     info : dict
         ``rms_before_m`` / ``rms_after_m`` (residual RMS of the drift model at the initial and
         refitted axis), ``axis_change_deg``, ``n_demos_used``.
