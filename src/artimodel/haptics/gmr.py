@@ -374,6 +374,19 @@ def cp_scorer(Z: ArrayLike, n_in: int, noise_var: ArrayLike) -> Any:
     return cp_of
 
 
+def _cp_noise(Y: NDArray, reg_covar: float, noise_var: ArrayLike | None = None) -> NDArray:
+    """Noise variance per output for Cp, shape (n_out,): ``noise_var`` or the one measured from
+    ``Y`` (:func:`noise_variance`), floored at ``reg_covar`` (the mixture cannot resolve finer
+    than the variance EM adds to every covariance)."""
+    n_out = Y.shape[1]
+    s2 = noise_variance(Y) if noise_var is None else np.asarray(noise_var, dtype=np.float64)
+    if s2.shape != (n_out,) or not np.all(s2 >= 0):
+        raise HapticsError(
+            f"Expected a non-negative noise variance per output, shape ({n_out},), got {s2!r}"
+        )
+    return np.maximum(s2, max(float(reg_covar), 1e-12))
+
+
 def select_n_components_cp(
     Z: ArrayLike,
     n_in: int,
@@ -439,15 +452,8 @@ def select_n_components_cp(
     from sklearn.utils import check_random_state
 
     Z = np.asarray(Z, dtype=np.float64)
-    Y = Z[:, n_in:]
-    n, n_out = Y.shape
-    s2 = noise_variance(Y) if noise_var is None else np.asarray(noise_var, dtype=np.float64)
-    if s2.shape != (n_out,) or not np.all(s2 >= 0):
-        raise HapticsError(
-            f"Expected a non-negative noise variance per output, shape ({n_out},), got {s2!r}"
-        )
-    # the mixture cannot resolve finer than the variance EM adds to every covariance
-    s2 = np.maximum(s2, max(float(reg_covar), 1e-12))
+    n, n_out = Z[:, n_in:].shape
+    s2 = _cp_noise(Z[:, n_in:], reg_covar, noise_var)
     rs = check_random_state(random_state)
     cap = max(1, (n * n_out // 2 + 1) // (mean_parameter_count(1, n_in, n_out) + 1))
     cap = min(cap, n // 2)
@@ -661,11 +667,13 @@ class GaussianMixtureRegression:
         self.selection_counts_ = self.selection_scores_ = None
         gm = None
         if self.n_components is None and self.selection == "cp":
+            s2 = _cp_noise(Zs[:, n_in:], self.reg_covar)
             k, self.selection_scores_, self.selection_counts_, gm, not_converged = (
                 select_n_components_cp(
                     Zs,
                     n_in,
                     max_components=self.max_components,
+                    noise_var=s2,
                     reg_covar=self.reg_covar,
                     n_init=1,
                     random_state=rs,
@@ -675,7 +683,6 @@ class GaussianMixtureRegression:
                 )
             )
             # the chosen count again with the full EM settings and all starts; lowest Cp wins
-            s2 = np.maximum(noise_variance(Zs[:, n_in:]), max(float(self.reg_covar), 1e-12))
             cp_of = cp_scorer(Zs, n_in, s2)
             gm2, bad2 = _fit_gmm(
                 Zs,

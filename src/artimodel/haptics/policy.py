@@ -409,15 +409,13 @@ class ForcePolicy:
         """
         if not math.isfinite(float(state)):
             raise HapticsError(f"Expected a finite joint state, got {state!r}")
-        if acceleration is not None and velocity is None:
-            raise HapticsError("Expected a joint velocity with the joint acceleration")
-        if velocity is None or not self.velocity_input:
-            est = _check_phase(phase, self.phases).regressor(self.covariance_type)
-            mean, cov = est.predict(float(state), return_cov=True)
-        else:
-            acc = None if acceleration is None else [float(acceleration)]
-            est, x = self._query(phase, [float(state)], [float(velocity)], acc)
-            mean, cov = est.predict(x, return_cov=True)
+        est, x = self._query(
+            phase,
+            [float(state)],
+            None if velocity is None else [float(velocity)],
+            None if acceleration is None else [float(acceleration)],
+        )
+        mean, cov = est.predict(x, return_cov=True)
         return mean[0], cov[0]
 
     def predict_batch(

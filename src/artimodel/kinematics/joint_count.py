@@ -36,7 +36,7 @@ and the states averaged over them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -532,16 +532,7 @@ def _one_joint_explains(
     for k, jk in enumerate(joints):
         if parents[k] != -1 or jk.type is JointType.RIGID:
             continue
-        cand = Joint(
-            jk.type,
-            jk.axis,
-            jk.origin,
-            jk.lower,
-            jk.upper,
-            name=jk.name,
-            parent=-1,
-            reference_point=jk.reference_point,
-        )
+        cand = replace(jk, parent=-1)
         if combine_tracks:
             cand = _refine_multi(cand, tracks, fits[k].noise_m)
             cand.name, cand.parent = jk.name, -1

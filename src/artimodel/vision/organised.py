@@ -54,7 +54,6 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import VisionError
-from ..geometry import fit_plane
 from ..types import Intrinsics
 from .robot_filter import GRID_PAD_M, _links, pose_boxes, robot_point_mask
 from .robot_model import RobotPose
@@ -84,62 +83,6 @@ def _back_project(rows, cols, z, intr: Intrinsics, T: NDArray) -> NDArray[np.flo
     for k in range(3):
         out[:, k] = T[k, 0] * x + T[k, 1] * y + T[k, 2] * z + T[k, 3]
     return out
-
-
-def _weighted_ransac(
-    points: NDArray[np.float64],
-    weights: NDArray[np.float64],
-    distance_m: float,
-    n_iterations: int,
-    rng: np.random.Generator,
-    max_score_points: int = 2000,
-    max_fit_points: int = 10000,
-) -> tuple[NDArray[np.float64], float, NDArray[np.bool_]]:
-    """RANSAC plane as :func:`artimodel.vision.ransac_plane`, samples drawn by their weight."""
-    n = len(points)
-    cw = np.cumsum(weights)
-    total = cw[-1]
-    if n <= max_score_points:
-        sub, sw = points, weights
-    else:
-        sub = np.take(
-            points,
-            # sorted keys: searchsorted is faster, and the order of the scoring points is moot
-            np.minimum(np.searchsorted(cw, np.sort(rng.random(max_score_points)) * total), n - 1),
-            axis=0,
-        )
-        sw = None
-    tri = np.take(
-        points,
-        np.minimum(np.searchsorted(cw, rng.random((n_iterations, 3)) * total), n - 1),
-        axis=0,
-    )
-    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    ln = np.linalg.norm(nrm, axis=1)
-    ok = ln > 1e-12
-    nrm, tri = nrm[ok] / ln[ok, None], tri[ok]
-    if len(nrm) == 0:
-        return np.array([0.0, 0.0, 1.0]), 0.0, np.zeros(n, dtype=bool)
-    d = -np.einsum("ij,ij->i", nrm, tri[:, 0])
-    # scores in float32 (residuals of a few cm against 2 cm: exact enough, 1.7x faster)
-    res = sub.astype(np.float32) @ nrm.T.astype(np.float32)
-    res += d.astype(np.float32)
-    np.abs(res, out=res)
-    inl = res <= np.float32(distance_m)
-    score = np.count_nonzero(inl, axis=0) if sw is None else sw.astype(np.float32) @ inl
-    best = int(np.argmax(score))
-    normal, off = nrm[best], d[best]
-    step = max(1, n // (4 * max_fit_points))
-    spread = points[::step] if step > 1 else points
-    for _ in range(2):
-        sel = np.flatnonzero(np.abs(spread @ normal + off) <= distance_m)
-        if len(sel) < 3:
-            break
-        if len(sel) > max_fit_points:
-            sel = sel[:: -(-len(sel) // max_fit_points)]
-        normal, c = fit_plane(np.take(spread, sel, axis=0))
-        off = -float(normal @ c)
-    return normal, float(off), np.abs(points @ normal + off) <= distance_m
 
 
 def _robot_candidates(
@@ -325,7 +268,13 @@ def object_cloud_organised(
     ObjectCloud
         ``input_mask`` / ``robot_mask`` index the valid pixels in row-major order.
     """
-    from .segmentation import ObjectCloud, PlaneInfo, _join_occluded_pieces, _patch_extent
+    from .segmentation import (
+        ObjectCloud,
+        PlaneInfo,
+        _join_occluded_pieces,
+        _patch_extent,
+        ransac_plane,
+    )
 
     t0 = time.process_time()
     timings: dict[str, float] = {}
@@ -402,8 +351,12 @@ def object_cloud_organised(
         scale = total / max(float(Wt @ sub), 1e-12)
         if Ws.sum() * scale < need:
             break
-        normal, off, inl = _weighted_ransac(
-            np.take(V, idx, axis=0), Ws, params.plane_distance_m, params.ransac_iterations, rng
+        normal, off, inl = ransac_plane(
+            np.take(V, idx, axis=0),
+            params.plane_distance_m,
+            params.ransac_iterations,
+            rng,
+            weights=Ws,
         )
         n_in = float(Ws @ inl) * scale
         if n_in < need:

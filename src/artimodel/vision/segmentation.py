@@ -223,6 +223,7 @@ def ransac_plane(
     rng: np.random.Generator,
     max_score_points: int = 2000,
     max_fit_points: int = 10000,
+    weights: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], float, NDArray[np.bool_]]:
     """RANSAC plane with least-squares refinement.
 
@@ -233,6 +234,11 @@ def ransac_plane(
     Parameters
     ----------
     points : ndarray, shape (n_points, 3), n_points >= 3
+    weights : ndarray, shape (n_points,), optional
+        What each point stands for (the organised path's samples: the voxels of their
+        footprint). Triples and the scoring subset are then drawn by weight, and hypotheses are
+        scored by summed weight (in float32: residuals of a few cm against 2 cm, exact enough and
+        1.7x faster).
 
     Returns
     -------
@@ -242,10 +248,28 @@ def ransac_plane(
     inliers : ndarray, shape (n_points,), bool
     """
     n = len(points)
-    sub = (
-        points if n <= max_score_points else points[rng.choice(n, max_score_points, replace=False)]
-    )
-    tri = points[rng.integers(0, n, size=(n_iterations, 3))]
+    sw = None
+    if weights is None:
+        sub = (
+            points
+            if n <= max_score_points
+            else points[rng.choice(n, max_score_points, replace=False)]
+        )
+        tri = points[rng.integers(0, n, size=(n_iterations, 3))]
+    else:
+        cw = np.cumsum(weights)
+        total = cw[-1]
+        if n <= max_score_points:
+            sub, sw = points, weights
+        else:
+            # sorted keys: searchsorted is faster, and the order of the scoring points is moot
+            keys = np.sort(rng.random(max_score_points)) * total
+            sub = np.take(points, np.minimum(np.searchsorted(cw, keys), n - 1), axis=0)
+        tri = np.take(
+            points,
+            np.minimum(np.searchsorted(cw, rng.random((n_iterations, 3)) * total), n - 1),
+            axis=0,
+        )
     nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     ln = np.linalg.norm(nrm, axis=1)
     ok = ln > 1e-12
@@ -253,10 +277,16 @@ def ransac_plane(
     if len(nrm) == 0:
         return np.array([0.0, 0.0, 1.0]), 0.0, np.zeros(n, dtype=bool)
     d = -np.einsum("ij,ij->i", nrm, tri[:, 0])
-    res = sub @ nrm.T  # (n_score, n_hyp) point-to-plane offsets, in place
-    res += d
+    if weights is None:
+        res = sub @ nrm.T  # (n_score, n_hyp) point-to-plane offsets, in place
+        res += d
+    else:
+        res = sub.astype(np.float32) @ nrm.T.astype(np.float32)
+        res += d.astype(np.float32)
     np.abs(res, out=res)
-    score = np.count_nonzero(res <= distance_m, axis=0)  # (bool .sum(axis=0) is 3x slower)
+    inl = res <= (distance_m if weights is None else np.float32(distance_m))
+    # (bool .sum(axis=0) is 3x slower than count_nonzero)
+    score = np.count_nonzero(inl, axis=0) if sw is None else sw.astype(np.float32) @ inl
     best = int(np.argmax(score))
     normal, off = nrm[best], d[best]
     # refine on an even spread of the points (at most max_fit_points inliers are fitted anyway);
@@ -269,10 +299,9 @@ def ransac_plane(
             break
         if len(sel) > max_fit_points:  # the fit's noise is ~1/sqrt(n)
             sel = sel[:: -(-len(sel) // max_fit_points)]
-        normal, c = fit_plane(spread[sel])
+        normal, c = fit_plane(np.take(spread, sel, axis=0))
         off = -float(normal @ c)
-    inl = np.abs(points @ normal + off) <= distance_m
-    return normal, float(off), inl
+    return normal, float(off), np.abs(points @ normal + off) <= distance_m
 
 
 def euclidean_clusters(points: NDArray[np.float64], tolerance_m: float) -> NDArray[np.int64]:
