@@ -271,6 +271,7 @@ def object_cloud_organised(
     from .segmentation import (
         ObjectCloud,
         PlaneInfo,
+        _background_reason,
         _join_occluded_pieces,
         _patch_extent,
         ransac_plane,
@@ -370,15 +371,7 @@ def object_cloud_organised(
             np.take(V, on_idx, axis=0), max(0.05, 2 * params.cluster_tolerance_m), normal, reach=s
         )
         horizontal = abs(float(normal @ up)) >= cos_up
-        reason = ""
-        if extent > params.background_extent_m:
-            reason = f"patch {extent:.2f} m wide > background_extent_m"
-        elif horizontal and not on_plane.all():
-            off_plane = ~on_plane
-            sg = np.compress(off_plane, signed)
-            above = (sg if normal @ up > 0 else -sg) > 0
-            if np.average(above, weights=np.compress(off_plane, Wt)) > 0.9:
-                reason = "horizontal supporting plane"
+        reason = _background_reason(extent, horizontal, on_plane, signed, normal @ up, params, Wt)
         removed = bool(reason)
         if removed:
             keep_c = ~on_plane

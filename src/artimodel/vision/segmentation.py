@@ -401,6 +401,39 @@ def _patch_extent(
 
 
 @single_blas_thread
+def _background_reason(
+    extent: float,
+    horizontal: bool,
+    on_plane: NDArray[np.bool_],
+    signed: NDArray[np.float64],
+    up_component: float,
+    params: SegmentationParams,
+    weights: NDArray[np.float64] | None = None,
+) -> str:
+    """Why a fitted plane is background ("" when it is kept): its patch is wider than
+    ``background_extent_m`` (floor, wall), or it is horizontal with more than 90 % of the other
+    points (by ``weights``, shape (n,), when given) above it (the supporting table top).
+
+    Parameters
+    ----------
+    on_plane : ndarray, shape (n,), bool
+    signed : ndarray, shape (n,)
+        Signed distances of the points to the plane.
+    up_component : float
+        The plane normal's component along ``up``.
+    """
+    if extent > params.background_extent_m:
+        return f"patch {extent:.2f} m wide > background_extent_m"
+    if horizontal and not on_plane.all():
+        off_plane = ~on_plane
+        sg = np.compress(off_plane, signed)
+        above = (sg if up_component > 0 else -sg) > 0
+        w = None if weights is None else np.compress(off_plane, weights)
+        if np.average(above, weights=w) > 0.9:
+            return "horizontal supporting plane"
+    return ""
+
+
 def _join_occluded_pieces(
     points: NDArray[np.float64],
     labels: NDArray[np.int64],
@@ -531,13 +564,7 @@ def object_cloud_from_points(
             on_idx = on_idx[rng.choice(len(on_idx), 15000, replace=False)]
         extent = _patch_extent(V[on_idx], max(0.05, 2 * params.cluster_tolerance_m), normal)
         horizontal = abs(float(normal @ up)) >= cos_up
-        reason = ""
-        if extent > params.background_extent_m:
-            reason = f"patch {extent:.2f} m wide > background_extent_m"
-        elif horizontal and not on_plane.all():
-            above = (signed[~on_plane] if normal @ up > 0 else -signed[~on_plane]) > 0
-            if above.mean() > 0.9:
-                reason = "horizontal supporting plane"
+        reason = _background_reason(extent, horizontal, on_plane, signed, normal @ up, params)
         removed = bool(reason)
         if removed:
             keep_c = ~on_plane
