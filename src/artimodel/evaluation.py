@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ArtimodelError
+from .errors import ArtimodelError, InputError
 from .geometry import axis_angle_error, joint_state_from_points, line_to_line_distance
 from .progress import ProgressFn, report
 from .types import ArticulatedModel, Joint, JointType
@@ -389,7 +389,7 @@ def _median(x: list[float]) -> float:
 
 def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dict[str, Any]:
     """Aggregate per-case results into the suite's figures of merit."""
-    types, axes, pos, trace_axes, st_deg, st_mm, execs = [], [], [], [], [], [], []
+    types, axes, pos, trace_axes, trace_pos, st_deg, st_mm, execs = [], [], [], [], [], [], [], []
     lim_deg, lim_mm = [], []
     force_ratio, force_moving = [], []
     count_ok, vision_count_ok = [], []
@@ -409,6 +409,8 @@ def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dic
                 (lim_deg if j.get("limit_unit") == "deg" else lim_mm).append(j["limit_error"])
         if "trace_joint" in r:
             trace_axes.append(r["trace_joint"]["axis_deg"])
+            if "position_mm" in r["trace_joint"]:
+                trace_pos.append(r["trace_joint"]["position_mm"])
         units = ["rad" if j.get("true_type") == "revolute" else "m" for j in r["joints"]]
         for row in r.get("state_errors", []):
             for x, u in zip(row, units, strict=False):
@@ -428,6 +430,7 @@ def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dic
         "axis_deg_median": _median(axes),
         "axis_deg_max": float(max(axes)) if axes else math.nan,
         "trace_axis_deg_median": _median(trace_axes),
+        "trace_position_mm_median": _median(trace_pos),
         "position_mm_median": _median(pos),
         "limit_deg_median": _median(lim_deg),
         "limit_deg_max": float(max(lim_deg)) if lim_deg else math.nan,
@@ -491,6 +494,7 @@ def format_table(per_object: dict[str, dict[str, Any]], overall: dict[str, Any])
         ("axis deg", "axis_deg_median", "{:.3f}"),
         ("vision axis deg", "trace_axis_deg_median", "{:.2f}"),
         ("pos mm", "position_mm_median", "{:.2f}"),
+        ("vision pos mm", "trace_position_mm_median", "{:.1f}"),
         ("limit deg", "limit_deg_median", "{:.2f}"),
         ("limit mm", "limit_mm_median", "{:.1f}"),
         ("state deg", "state_deg_median", "{:.2f}"),
@@ -516,13 +520,29 @@ def format_table(per_object: dict[str, dict[str, Any]], overall: dict[str, Any])
     return "\n".join([line(head), sep, *[line(r) for r in rows]])
 
 
+def _one_thread_worker() -> None:
+    """Initialiser of an evaluation worker process: one BLAS / OpenMP thread (the cases run side
+    by side, one per core, and their stage times stay comparable with a serial run)."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1)
+
+
 def run_suite(
     suite: str = "quick",
     workdir: str | os.PathLike[str] | None = None,
     data_root: str | os.PathLike[str] | None = None,
     progress: ProgressFn | None = None,
+    jobs: int = 1,
 ) -> dict[str, Any]:
     """Run an evaluation suite.
+
+    Parameters
+    ----------
+    jobs : int
+        Cases evaluated at once, each in its own process (cases are independent: each simulates
+        its own recording and builds its own model; recognition is scored afterwards over all
+        of them). The results do not depend on it.
 
     Returns
     -------
@@ -530,15 +550,39 @@ def run_suite(
         {"suite", "overall": {...}, "per_object": {name: {...}}, "stage_seconds": {...},
         "cases": [per-case metrics], "table": str}
     """
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise InputError(
+            f"Expected jobs (--jobs) to be a positive integer, the number of cases evaluated at "
+            f"once, got {jobs!r}; pass e.g. --jobs 2 on a 2-core machine"
+        )
     cases = suite_cases(suite, data_root)
-    results = []
+    results: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="artimodel-eval-") as tmp:
         wd = Path(workdir) if workdir else Path(tmp)
         wd.mkdir(parents=True, exist_ok=True)
-        for i, case in enumerate(cases):
-            results.append(evaluate_case(case, suite, wd))
-            failed = " FAILED" if "error" in results[-1] else ""
-            report(progress, f"case {i + 1}/{len(cases)} {case.label}{failed}", 1.0)
+
+        def done(i: int, r: dict[str, Any]) -> None:
+            failed = " FAILED" if "error" in r else ""
+            report(progress, f"case {i + 1}/{len(cases)} {cases[i].label}{failed}", 1.0)
+
+        if jobs == 1 or len(cases) <= 1:
+            for i, case in enumerate(cases):
+                results.append(evaluate_case(case, suite, wd))
+                done(i, results[-1])
+        else:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            ctx = multiprocessing.get_context("spawn")  # PyBullet and BLAS state are per process
+            with ProcessPoolExecutor(
+                max_workers=min(int(jobs), len(cases)),
+                mp_context=ctx,
+                initializer=_one_thread_worker,
+            ) as pool:
+                futures = [pool.submit(evaluate_case, c, suite, wd) for c in cases]
+                for i, fut in enumerate(futures):
+                    results.append(fut.result())
+                    done(i, results[-1])
     recog = _recognition(results)
     per_object = {}
     for name in dict.fromkeys(r["object"] for r in results):

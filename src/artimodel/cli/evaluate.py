@@ -27,6 +27,13 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
         help="PartNet-Mobility folder (default ../shared/data/partnet-mobility beside the project)",
     )
     p.add_argument("--workdir", metavar="DIR", help="keep the simulated recordings here")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        metavar="N",
+        help="evaluate N cases at once, one process each (default 1); the results do not change",
+    )
     return p
 
 
@@ -39,6 +46,7 @@ def run(args) -> Output:
         args.suite,
         workdir=args.workdir,
         data_root=args.data,
+        jobs=args.jobs,
         progress=StderrProgress(enabled=not args.quiet),
     )
     atomic_write_json(args.out, to_jsonable(res))
