@@ -133,11 +133,68 @@ def test_self_filter_follows_the_sensor_noise(kuka, fine):
     assert iso.mean() <= 0.05  # an isotropic pad as wide as 3 sigma_z at 2 m eats them
 
 
+def _silhouette_plate(kuka, q, cam, rng, params):
+    """A plate facing the camera that touches link 4 at its silhouette (as the grasped holder
+    touches link 7), Kinect axial noise; and its points' distance from the touching line."""
+    Ts = kuka.link_transforms(q)
+    name = "lbr_iiwa_link_4"
+    S = kuka.link_points[name] @ Ts[name][:3, :3].T + Ts[name][:3, 3]
+    N = kuka.link_normals[name] @ Ts[name][:3, :3].T
+    U = (S - cam) / np.linalg.norm(S - cam, axis=1)[:, None]
+    grazing = np.flatnonzero(np.abs(np.einsum("ij,ij->i", N, U)) < 0.05)
+    cen = S.mean(axis=0)
+    i = grazing[np.argmax(np.linalg.norm(S[grazing] - cen, axis=1))]
+    s, u = S[i], U[i]
+    n = N[i] * np.sign(N[i] @ (s - cen))  # outward, across the ray
+    n = n - (n @ u) * u
+    n /= np.linalg.norm(n)
+    t = np.cross(u, n)
+    al, be = np.meshgrid(np.arange(0.0015, 0.06, 0.0025), np.arange(-0.03, 0.03, 0.0025))
+    al, be = al.reshape(-1), be.reshape(-1)
+    plate = s + al[:, None] * n + be[:, None] * t
+    z = np.linalg.norm(plate - cam, axis=1)
+    sigma = params.sigma_z[0] + params.sigma_z[1] * (z - params.sigma_z[2]) ** 2
+    plate += (rng.normal(size=len(z)) * sigma)[:, None] * (plate - cam) / z[:, None]
+    return plate, al
+
+
+def test_self_filter_gives_the_touching_object_its_surface(kuka):
+    """Two hypotheses for a padded point with kept neighbours: a plate touching the arm's
+    silhouette keeps its points beyond the contact row (1.5 mm off the arm), although half of
+    those 4 mm off lie within the robot's padding (laterally 1 px + e = 5 mm at 2 m) and are
+    removed when tested without their plate; the arm stays removed."""
+    rng = np.random.default_rng(3)
+    q = np.array([0.3, 0.5, -0.2, -1.2, 0.1, 0.8, 0.0])
+    pose = RobotPose(kuka, q)
+    cam = np.array([1.8, -0.9, 1.1])
+    params = SelfFilterParams()
+    plate, off = _silhouette_plate(kuka, q, cam, rng, params)
+    surf = kuka.surface_points(q)
+    p = surf[rng.choice(len(surf), 4000, replace=False)]
+    z = np.linalg.norm(p - cam, axis=1)
+    sigma = params.sigma_z[0] + params.sigma_z[1] * (z - params.sigma_z[2]) ** 2
+    robot_pts = p + (rng.normal(size=len(p)) * sigma)[:, None] * (p - cam) / z[:, None]
+    m = robot_point_mask(np.vstack([robot_pts, plate]), pose, view_point=cam)
+    assert m[:4000].mean() >= 0.99
+    lost = m[4000:]
+    assert lost[off > 0.003].mean() <= 0.01  # beyond the contact row: kept
+    row = off == off[off > 0.003].min()  # 4 mm off the arm
+    assert lost[row].mean() <= 0.1
+    # tested on its own (no plate around it), or with the hypothesis off, that row is half
+    # within the robot's padding
+    assert robot_point_mask(plate[row], pose, view_point=cam).mean() >= 0.4
+    off_params = SelfFilterParams(object_radius_m=0.0)
+    pad_only = robot_point_mask(np.vstack([robot_pts, plate]), pose, off_params, view_point=cam)
+    assert pad_only[4000:][row].mean() >= 0.4
+    # the isotropic fallback has no noise model to weigh the hypotheses: the padding decides
+    assert robot_point_mask(plate[row], pose).mean() >= 0.9
+
+
 @pytest.fixture(scope="module")
 def grasp_frames():
-    """Simulated Kinect frames of phone_arm with the arm grasping the holder (labels from the
-    simulator's mask): at the grasp onset (both joints at 0, the holder against link 7) and
-    opened, two noise seeds each."""
+    """Simulated Kinect frames with the arm grasping the object's handle (labels from the
+    simulator's mask): phone_arm at the grasp onset (both joints at 0, the holder against
+    link 7) and opened, two noise seeds each; car_door, drawer and tap at their onset."""
     pytest.importorskip("pybullet")
     from artimodel.geometry import points_from_depth
 
@@ -145,34 +202,35 @@ def grasp_frames():
         from artimodel.sim import render_frame
     except Exception as exc:  # someone else's module
         pytest.skip(f"simulator not importable: {exc}")
+    cases = [("phone_arm", s, seed) for s in ([0.0, 0.0], [0.6, 0.2]) for seed in (0, 1)]
+    cases += [(name, [0.0], 0) for name in ("car_door", "drawer", "tap")]
     out = []
-    for states in ([0.0, 0.0], [0.6, 0.2]):
-        for seed in (0, 1):
-            try:
-                depth, intr, T, mask, q = render_frame("phone_arm", states, seed=seed)
-            except Exception as exc:
-                pytest.skip(f"simulator could not render phone_arm: {exc}")
-            pts, pix = points_from_depth(depth, intr, T)
-            out.append((states, seed, pts, mask[pix[:, 0], pix[:, 1]], q, T[:3, 3]))
+    for name, states, seed in cases:
+        try:
+            depth, intr, T, mask, q = render_frame(name, states, seed=seed)
+        except Exception as exc:
+            pytest.skip(f"simulator could not render {name}: {exc}")
+        pts, pix = points_from_depth(depth, intr, T)
+        out.append((name, states, seed, pts, mask[pix[:, 0], pix[:, 1]], q, T[:3, 3]))
     return out
 
 
 def test_self_filter_on_simulated_grasp(grasp_frames, kuka):
-    """Against the simulator's mask: >= 99 % of the arm removed; of the grasped holder at most
-    1 % lost once the arm has moved it, at most 2.5 % at the grasp onset, where ~0.7 % of the
-    holder's visible surface lies within 4 mm of link 7 (the contact) and up to ~2 % within the
-    sensor's noise of it (measured for issue 3: lost points 2-9 mm from the arm, none a mixed
-    pixel). The isotropic fallback (no camera position) loses more, never less."""
-    for states, seed, pts, labels, q, cam in grasp_frames:
+    """Against the simulator's mask: >= 99 % of the arm removed and at most 1 % of the object
+    lost, at the grasp onset too (phone_arm: the holder against link 7, ~0.7 % of its visible
+    surface within 4 mm of the arm; 1.5 % lost to the padding alone, 0.4-0.6 % with the
+    object hypothesis, measured for issue 3). The isotropic fallback (no camera position, no
+    object hypothesis) loses more, never less."""
+    for name, states, seed, pts, labels, q, cam in grasp_frames:
         pose = RobotPose(kuka, q)
         m = robot_point_mask(pts, pose, view_point=cam)
         robot, obj = labels == 1, labels >= 10
-        assert m[robot].mean() >= 0.99, (states, seed)
+        assert m[robot].mean() >= 0.99, (name, states, seed)
         lost = m[obj].mean()
-        assert lost <= (0.025 if max(states) == 0 else 0.01), (states, seed, lost)
+        assert lost <= 0.01, (name, states, seed, lost)
         iso = robot_point_mask(pts, pose)
-        assert iso[robot].mean() >= 0.99
-        assert iso[obj].mean() >= lost - 1e-3
+        assert iso[robot].mean() >= 0.99, (name, states, seed)
+        assert iso[obj].mean() >= lost - 1e-3, (name, states, seed)
 
 
 def test_bad_robot_input(kuka):
@@ -186,5 +244,7 @@ def test_bad_robot_input(kuka):
         SelfFilterParams(margin_m=0.0)
     with pytest.raises(InputError, match="non-negative self-filter lateral_px"):
         SelfFilterParams(lateral_px=-1.0)
+    with pytest.raises(InputError, match="non-negative self-filter object_radius_m"):
+        SelfFilterParams(object_radius_m=-0.01)
     with pytest.raises(InputError, match="view_point as 3 finite"):
         robot_point_mask(np.zeros((4, 3)), RobotPose(kuka, np.zeros(7)), view_point=[0.0, 1.0])

@@ -125,6 +125,6 @@ def test_phone_arm_recording_every_frame(phone_recording):
         elbow_found += np.min(np.linalg.norm(links[:, :2] - elbow[:2], axis=1)) <= 0.02
     assert elbow_found >= rec.n_frames / 2
     assert junction_found >= rec.n_frames - 1
-    # the padding follows the depth noise along the camera ray; at grasp onset, 1.2-2 % of the
-    # small phone holder lies within that padding of the gripper (0.7 % within 4 mm of it)
-    assert np.median(lost) <= 0.01 and max(lost) <= 0.025, lost
+    # at grasp onset the small phone holder touches link 7 (0.7 % of it within 4 mm): the
+    # padded points on the holder's surface go back to it (the self-filter's object hypothesis)
+    assert np.median(lost) <= 0.01 and max(lost) <= 0.01, lost

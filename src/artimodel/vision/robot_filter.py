@@ -25,17 +25,39 @@ combined with the tangential offset beyond the sample's own patch (its coverage 
 so a surface facing the camera is padded by the axial noise and the silhouette (grazing surface)
 by the lateral noise only. Without a view point the padding is isotropic: w_n = margin_m.
 
-Measured on simulated phone_arm frames (the arm grasps the small holder; numbers in
-the report of issue 3): the points the former filter (2 cm on 1 cm voxels) took from the holder
-lie 2-9 mm from link 7's surface, 90 % of them beside its silhouette (normal across the ray), none
-is a mixed pixel. With the sensor's ellipsoid the loss at the grasp falls from 2-7 % to 1.3-2 %
-(object surface within 4 mm of the arm, touching it, is ~0.7 %: the floor), elsewhere <= 1 %.
+**Two hypotheses for the padded points that touch the object.** Where the arm grasps, the
+object's surface lies within the padding of the arm (phone_arm at the grasp onset: the holder
+against link 7, 2.3 % of its visible surface within 9 mm of the arm, 0.7 % within 4 mm; the
+padding alone took 1.5 % of it, points 2-9 mm off link 7 beside its silhouette, none a mixed
+pixel). The padding only says that such a point *may* be robot. A padded point with at least
+``OBJECT_MIN_NEIGHBOURS`` kept points within ``object_radius_m`` (2 cm) may as well lie on the
+surface those continue: their local plane (nearest ``OBJECT_NEIGHBOURS``, least-variance
+direction; not when they form a line). Its offset h_o from that plane is normalised as the
+robot's, by the sensor's ellipsoid along the plane's normal (without the model error e: object
+and point come from the same sensor) widened by 3 standard deviations of the neighbours about
+the plane (noise, curvature), and the point goes to the nearer hypothesis in these noise units:
+object when (h_o / w_o)^2 < the robot test's value above (its least over every link's
+candidate samples), the likelihood ratio of the two Gaussians when their spreads are alike.
+Points deep in the arm have no kept neighbours and are not weighed. Without a view point there
+is no noise model to weigh them by, and the padding alone decides (the isotropic fallback is
+unchanged).
+
+Measured against the simulator's mask (Kinect noise, seeds 0-4, every point of the frame; the
+report of issue 3): phone_arm at the grasp onset loses 0.4-0.6 % of the holder (1.4-1.5 % with
+the padding alone; through ``object_cloud_from_depth``'s image path 0.7 % at most), opened
+0.1 %; car_door, drawer, tap, cabinet_door and dishwasher at their grasp onset <= 0.03 %; the
+arm removed >= 99.5 % everywhere (the points given away are mostly the arm's base where it
+stands on the floor, and the floor's own points). The robot test alone is ~20 % faster than
+before (two passes, small links first); with the hypothesis the filter takes about what it did.
 
 The candidate samples of a point are found without a KD-tree: each link carries a grid (cells of
 the sample spacing, padded by ``GRID_PAD_M``) holding the nearest sample of every cell (an exact
 Euclidean distance transform, built once per model); a point is tested against the nearest
 samples of its cell and of the cell's 6 face neighbours. That is a few array lookups per point
-near the robot, ~10x cheaper than a KD-tree query.
+near the robot, ~10x cheaper than a KD-tree query. Every link's cell sample is tried first and
+the 6 neighbour cells only for the points no link took (in one batch per link); the object
+hypothesis's KD-tree holds only the kept points near the arm and is asked only for the robot
+points in cells with enough of them around.
 """
 
 from __future__ import annotations
@@ -81,6 +103,13 @@ class SelfFilterParams:
         axis); on simulated frames it removes >= 99.7 % of the arm.
     pixel_angle_rad : float
         Angle of one pixel [rad] (1 / focal length in pixels; Kinect v1: 1 / 580).
+    object_radius_m : float
+        Radius [m] of the neighbourhood whose kept points give a padded point its object
+        hypothesis (their local plane; see the module docstring). It must reach past the
+        padding across the contact (5-14 mm at 1.6 m) by a patch: 2 cm (the phone_arm grasp
+        onset loses 1.5 % of the holder without, max 1.2 / 0.8 / 0.6 / 0.6 % with 1 / 1.5 / 2 /
+        3 cm). Only with a view point (the hypotheses are weighed by the sensor's noise); 0
+        switches it off (the padding alone decides).
     """
 
     margin_m: float = 0.01
@@ -89,11 +118,18 @@ class SelfFilterParams:
     sigma_z: tuple[float, float, float] = (1.2e-3, 1.9e-3, 0.4)
     lateral_px: float = 1.0
     pixel_angle_rad: float = 1.0 / 580.0
+    object_radius_m: float = 0.02
 
     def __post_init__(self) -> None:
         if not self.margin_m > 0:
             raise InputError(f"Expected a positive self-filter margin_m [m], got {self.margin_m!r}")
-        for name in ("model_error_m", "axial_sigmas", "lateral_px", "pixel_angle_rad"):
+        for name in (
+            "model_error_m",
+            "axial_sigmas",
+            "lateral_px",
+            "pixel_angle_rad",
+            "object_radius_m",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v >= 0):
                 raise InputError(f"Expected a non-negative self-filter {name}, got {v!r}")
@@ -125,6 +161,11 @@ class _Link:
     cell: float
     dims: NDArray[np.int64]
     nearest: NDArray[np.int32]  # (prod(dims),)
+    pn: NDArray[np.float64] | None = None  # (n, 6): points and normals side by side
+
+    def __post_init__(self) -> None:
+        if self.pn is None:  # one np.take fetches a candidate's sample and normal
+            self.pn = np.ascontiguousarray(np.hstack([self.points, self.normals]))
 
 
 #: Padding of the lookup grids [m]: the largest tolerance the filter can apply (3 sigma of Kinect
@@ -183,63 +224,210 @@ def _test_link(
     lat: NDArray[np.float64] | float,
     link: _Link,
     t_pad: float,
-) -> NDArray[np.bool_]:
-    """Robot test of points in the link frame, shape (n,) bool.
+    neighbours: bool = False,
+) -> tuple[NDArray[np.int64], NDArray[np.bool_], NDArray, NDArray, NDArray[np.bool_]]:
+    """Robot test of points in the link frame against their candidate samples.
 
-    Candidate samples: the nearest sample of the point's grid cell, then (for the points it
-    neither accepts nor clearly rejects) those of the cell's 6 face neighbours; the point is
-    robot when one of them passes (see the module docstring).
+    The candidates of a point: the nearest sample of its grid cell and, with ``neighbours``,
+    those of the cell's 6 face neighbours; the point is robot when one of them passes (see the
+    module docstring). Points outside the grid (farther than ``GRID_PAD_M`` from the link's
+    samples) are not tested.
+
+    Returns
+    -------
+    idx : ndarray, shape (m,), int
+        The points inside the grid (indices into ``local``); the arrays below are theirs.
+    hit : ndarray, shape (m,), bool
+    score : ndarray, shape (m,)
+        Least squared normalised distance (h / w_n)^2 + (excess / l)^2 over the candidates
+        tested (nan for zero tolerances): <= 1 where ``hit``.
+    near_d2 : ndarray, shape (m,)
+        Squared distance to the cell's nearest sample: within ~1.8 cells of the distance to
+        the link's surface.
+    maybe : ndarray, shape (m,), bool
+        Not hit, but near enough that a neighbour cell's sample may pass (always False with
+        ``neighbours``).
     """
-    out = np.zeros(len(local), dtype=bool)
     # (np.take and per-column tests: fancy indexing of (n, 3) arrays and axis-1 reductions of
     # (n, 3) masks are several times slower on this numpy)
-    c = np.floor((local - link.origin) / link.cell).astype(np.int64)
+    # (truncation is the floor for the cells >= 1 that are tested; the others are outside)
+    c = ((local - link.origin) * (1.0 / link.cell)).astype(np.int64)
+    c0, c1, c2 = c[:, 0], c[:, 1], c[:, 2]
     hi_c = link.dims - 2
-    ok = (c[:, 0] >= 1) & (c[:, 0] <= hi_c[0])
-    ok &= (c[:, 1] >= 1) & (c[:, 1] <= hi_c[1])
-    ok &= (c[:, 2] >= 1) & (c[:, 2] <= hi_c[2])
+    ok = (c0 >= 1) & (c0 <= hi_c[0])
+    ok &= (c1 >= 1) & (c1 <= hi_c[1])
+    ok &= (c2 >= 1) & (c2 <= hi_c[2])
     idx = np.flatnonzero(ok)
-    if len(idx) == 0:
-        return out
     strides = np.array([link.dims[1] * link.dims[2], link.dims[2], 1])
-    flat = np.take(c, idx, axis=0) @ strides
-    L = np.take(local, idx, axis=0)
-    r = np.take(rays, idx, axis=0) if rays is not None else None
-    ai = a if np.isscalar(a) else np.take(a, idx)
-    li = lat if np.isscalar(lat) else np.take(lat, idx)
+    flat = c0 * strides[0] + c1 * strides[1] + c2
+    if len(idx) < len(local):
+        flat = np.take(flat, idx)
+        local = np.take(local, idx, axis=0)
+        rays = np.take(rays, idx, axis=0) if rays is not None else None
+        a = a if np.isscalar(a) else np.take(a, idx)
+        lat = lat if np.isscalar(lat) else np.take(lat, idx)
 
-    def test(j, L, r, ai, li):
-        diff = L - np.take(link.points, j, axis=0)
-        nrm = np.take(link.normals, j, axis=0)
+    def test(j, local, rays, a, lat):
+        pn = np.take(link.pn, j, axis=0)
+        diff = local - pn[:, :3]
+        nrm = pn[:, 3:]
         h = np.einsum("ij,ij->i", diff, nrm)
         d2 = np.einsum("ij,ij->i", diff, diff)
-        if r is None:
-            wn = ai
+        if rays is None:
+            wn = a
         else:
-            c2 = np.einsum("ij,ij->i", r, nrm) ** 2
-            wn = np.sqrt(ai * ai * c2 + li * li * (1.0 - c2))
+            c2 = np.einsum("ij,ij->i", rays, nrm) ** 2
+            wn = np.sqrt(a * a * c2 + lat * lat * (1.0 - c2))
         # beyond the sample's own patch (t_pad) the point may slide sideways by the lateral
         # tolerance only: an ellipse in (normal offset, tangential excess)
         excess = np.maximum(np.sqrt(np.maximum(d2 - h * h, 0.0)) - t_pad, 0.0)
-        ok = (h / wn) ** 2 + (excess / li) ** 2 <= 1.0
-        return ok, d2, wn, li + t_pad
+        with np.errstate(divide="ignore", invalid="ignore"):  # zero tolerances: nan, fails
+            q = (h / wn) ** 2 + (excess / lat) ** 2
+        return q, d2, wn
 
-    hit, d2, wn, wt = test(link.nearest[flat], L, r, ai, li)
-    # the cell's nearest sample is within ~1.8 cells of the point's nearest: beyond the largest
-    # tolerance by more than that, no sample can pass
-    reach = np.sqrt(np.maximum(wn, ai) ** 2 + wt**2) + 1.8 * link.cell
-    rest = np.flatnonzero(~hit & (d2 <= reach * reach))
-    if len(rest):
-        Lr, fr = np.take(L, rest, axis=0), np.take(flat, rest)
-        rr = np.take(r, rest, axis=0) if r is not None else None
-        ar = ai if np.isscalar(ai) else ai[rest]
-        lr = li if np.isscalar(li) else li[rest]
-        got = np.zeros(len(rest), dtype=bool)
-        for off in _NEIGHBOURS[1:] @ strides:
-            got |= test(link.nearest[fr + off], Lr, rr, ar, lr)[0]
-        hit[rest[got]] = True
-    out[idx] = hit
-    return out
+    if neighbours:  # all 7 candidates in one batch (few points: the call overhead dominates)
+        k = len(_NEIGHBOURS)
+        j = link.nearest[(flat[:, None] + (_NEIGHBOURS @ strides)[None, :]).reshape(-1)]
+
+        def rep(x):
+            return x if x is None or np.isscalar(x) else np.repeat(x, k, axis=0)
+
+        q, d2, _ = test(j, rep(local), rep(rays), rep(a), rep(lat))
+        q = np.fmin.reduce(q.reshape(-1, k), axis=1)
+        d2 = d2[::k]
+        hit = q <= 1.0
+        maybe = np.zeros(len(idx), dtype=bool)
+    else:
+        q, d2, wn = test(link.nearest[flat], local, rays, a, lat)
+        hit = q <= 1.0
+        # the cell's nearest sample is within ~1.8 cells of the point's nearest: beyond the
+        # largest tolerance by more than that, no sample can pass
+        reach = np.sqrt(np.maximum(wn, a) ** 2 + (lat + t_pad) ** 2) + 1.8 * link.cell
+        maybe = ~hit & (d2 <= reach * reach)
+    return idx, hit, q, d2, maybe
+
+
+#: Kept neighbours of a padded point that make its object hypothesis's plane (the nearest,
+#: within ``SelfFilterParams.object_radius_m``), and the fewest that make one.
+OBJECT_NEIGHBOURS = 24
+OBJECT_MIN_NEIGHBOURS = 6
+
+
+def _object_hypothesis(
+    sub: NDArray[np.float64],
+    hit: NDArray[np.bool_],
+    kept: NDArray[np.bool_],
+    tol: tuple[NDArray[np.float64], NDArray[np.float64]],
+    rays_w: NDArray[np.float64],
+    model_error_m: float,
+    radius: float,
+    lo: NDArray[np.float64],
+    cols: tuple[NDArray[np.float64], ...],
+) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """The object hypothesis of the robot points that have kept neighbours.
+
+    A point within the robot's padding that has at least ``OBJECT_MIN_NEIGHBOURS`` kept (not
+    robot) points within ``radius`` is ambiguous: on the robot, off by the sensor's
+    error, or on the surface its kept neighbours continue. That surface is their local plane
+    (the least-variance direction of the nearest ``OBJECT_NEIGHBOURS``, when they spread in
+    two directions: a line of points leaves the plane free to turn); the point's offset ``h``
+    from it is normalised by the sensor's error ellipsoid along the plane's normal (as the
+    robot's padding, without the model error ``e``: object and point are seen by the same
+    sensor) widened by the plane's spread (3 standard deviations of the neighbours about it:
+    their noise and curvature).
+
+    Parameters
+    ----------
+    sub : ndarray, shape (n, 3)
+    hit : ndarray, shape (n,), bool
+        Robot test of ``sub``.
+    kept : ndarray, shape (n,), bool
+        The points that may neighbour a robot point (not robot, near the robot).
+    tol : (ndarray, ndarray), shape (n,) each
+        Axial and lateral tolerance of every point (``SelfFilterParams.tolerances``).
+    rays_w : ndarray, shape (n, 3)
+        Unit viewing ray of every point.
+    model_error_m : float
+    radius : float
+        ``SelfFilterParams.object_radius_m``.
+    lo : ndarray, shape (3,)
+        A lower corner of ``sub`` (for the cell keys).
+    cols : tuple of 3 ndarrays, shape (n,)
+        The coordinates of ``sub``, each contiguous.
+
+    Returns
+    -------
+    cand : ndarray, shape (m,), int
+        Robot points (indices into ``sub``) with an object hypothesis.
+    d2_obj : ndarray, shape (m,)
+        Their squared normalised offset ``(h / w_obj)^2`` from the object's surface.
+    """
+    from scipy.spatial import cKDTree
+
+    none = (np.zeros(0, dtype=np.int64), np.zeros(0))
+    kept = np.flatnonzero(kept & ~hit)
+    if len(kept) < OBJECT_MIN_NEIGHBOURS or not hit.any():
+        return none
+    # robot points with at least OBJECT_MIN_NEIGHBOURS kept points in the 27 cells around
+    # theirs (cells of the radius: a superset of those with as many within the radius)
+    cell = radius
+    base = np.floor(lo / cell).astype(np.int64) - 1
+    kc = np.floor(np.take(sub, kept, axis=0) / cell).astype(np.int64) - base
+    # cells per axis: the kept cells and their neighbours (the robot points are cut to their
+    # box below, so that no key aliases)
+    m = int(kc.max()) + 2
+    kkey, kcnt = np.unique((kc[:, 0] * m + kc[:, 1]) * m + kc[:, 2], return_counts=True)
+    off = np.array(
+        [(i * m + j) * m + k for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)]
+    )
+    keys, inv = np.unique((kkey[:, None] + off[None, :]).reshape(-1), return_inverse=True)
+    keys = keys[np.bincount(inv.reshape(-1), np.repeat(kcnt, len(off))) >= OBJECT_MIN_NEIGHBOURS]
+    if len(keys) == 0:
+        return none
+    # the robot points in the box of those cells, then their cells
+    kz, kxy = keys % m, keys // m
+    ky, kx = kxy % m, kxy // m
+    blo = (np.array([kx.min(), ky.min(), kz.min()]) + base) * cell
+    bhi = (np.array([kx.max(), ky.max(), kz.max()]) + base + 1) * cell
+    inb = hit.copy()
+    for k in range(3):
+        inb &= (cols[k] >= blo[k]) & (cols[k] < bhi[k])
+    robot = np.flatnonzero(inb)
+    if len(robot) == 0:
+        return none
+    rc = np.floor(np.take(sub, robot, axis=0) / cell).astype(np.int64) - base
+    rkey = (rc[:, 0] * m + rc[:, 1]) * m + rc[:, 2]
+    pos = np.minimum(np.searchsorted(keys, rkey), len(keys) - 1)
+    cand = np.compress(keys[pos] == rkey, robot)
+    if len(cand) == 0:
+        return none
+    K = np.take(sub, kept, axis=0)
+    tree = cKDTree(K, balanced_tree=False, compact_nodes=False)  # (faster to build)
+    P = np.take(sub, cand, axis=0)
+    d, j = tree.query(P, k=OBJECT_NEIGHBOURS, distance_upper_bound=radius)
+    valid = np.isfinite(d)
+    cnt = valid.sum(axis=1)
+    ok = np.flatnonzero(cnt >= OBJECT_MIN_NEIGHBOURS)
+    if len(ok) == 0:
+        return none
+    if len(ok) < len(cand):
+        cand, P, j, valid, cnt = cand[ok], P[ok], j[ok], valid[ok], cnt[ok]
+    nb = np.take(K, np.where(valid, j, 0), axis=0)  # (m, k, 3)
+    w = valid.astype(np.float64)
+    mu = np.einsum("mk,mkd->md", w, nb) / cnt[:, None]
+    dev = (nb - mu[:, None, :]) * w[:, :, None]
+    cov = np.einsum("mki,mkj->mij", dev, dev) / cnt[:, None, None]
+    lam, vec = np.linalg.eigh(cov)  # ascending
+    nrm = vec[:, :, 0]
+    h = np.einsum("md,md->m", P - mu, nrm)
+    ax = np.take(tol[0], cand) - model_error_m
+    lt = np.take(tol[1], cand) - model_error_m
+    c2 = np.einsum("md,md->m", np.take(rays_w, cand, axis=0), nrm) ** 2
+    w2 = ax * ax * c2 + lt * lt * (1.0 - c2) + 9.0 * lam[:, 0]
+    surface = lam[:, 1] >= lam[:, 2] / 16.0
+    cand, h, w2 = cand[surface], h[surface], w2[surface]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return cand, h * h / w2
 
 
 def _mask(
@@ -255,48 +443,105 @@ def _mask(
     if n == 0 or not links:
         return is_robot
     Ts, boxes = pose_boxes(robot, links)
-    pad = GRID_PAD_M
-    glo = np.min([b[0] for b in boxes], axis=0) - pad
-    ghi = np.max([b[1] for b in boxes], axis=0) + pad
-    cols = [pts[:, k] for k in range(3)]
-    m = (cols[0] >= glo[0]) & (cols[0] <= ghi[0])
-    m &= (cols[1] >= glo[1]) & (cols[1] <= ghi[1])
-    m &= (cols[2] >= glo[2]) & (cols[2] <= ghi[2])
-    near = np.flatnonzero(m)
+    glo = np.min([b[0] for b in boxes], axis=0) - GRID_PAD_M
+    ghi = np.max([b[1] for b in boxes], axis=0) + GRID_PAD_M
+    # one coordinate at a time on the survivors (most points fail the first test)
+    col = pts[:, 0]
+    near = np.flatnonzero((col >= glo[0]) & (col <= ghi[0]))
+    for k in (1, 2):
+        col = np.take(pts[:, k], near)
+        near = np.compress((col >= glo[k]) & (col <= ghi[k]), near)
     if len(near) == 0:
         return is_robot
     sub = np.take(pts, near, axis=0)
+    sx, sy, sz = (np.ascontiguousarray(sub[:, k]) for k in range(3))
     t_pad = 0.6 * robot.model.sample_spacing
+    rays_w, tol = None, None
     if view_point is not None:
         rel = sub - view_point
         rng_m = np.sqrt(np.einsum("ij,ij->i", rel, rel))
         rays_w = rel / np.maximum(rng_m, 1e-9)[:, None]
-        a_all, lat_all = params.tolerances(rng_m)
+        a_all, lat_all = tol = params.tolerances(rng_m)
+    # a robot point lies within sqrt(w^2 + (l + t_pad)^2) of a sample (w, l: the largest
+    # tolerances): the link boxes are padded by that (at most the grids' GRID_PAD_M). The
+    # kept points that may neighbour one (the object hypothesis) are sought among the points
+    # those boxes hold, within object_radius_m more of a sample (the cell's sample: it
+    # overestimates the distance by up to ~1.8 cells)
+    widest = params.margin_m if tol is None else float(np.max(np.maximum(a_all, lat_all)))
+    pad = min(float(np.hypot(widest, widest + t_pad)), GRID_PAD_M)
+    hypothesis = tol is not None and params.object_radius_m > 0
+    reach = pad + params.object_radius_m + 1.8 * links[0].cell
     hit = np.zeros(len(sub), dtype=bool)
-    for link, (blo, bhi) in zip(links, boxes, strict=True):
-        blo, bhi = blo - pad, bhi + pad
-        cand = np.flatnonzero(
-            ~hit
-            & (sub[:, 0] >= blo[0])
-            & (sub[:, 0] <= bhi[0])
-            & (sub[:, 1] >= blo[1])
-            & (sub[:, 1] <= bhi[1])
-            & (sub[:, 2] >= blo[2])
-            & (sub[:, 2] <= bhi[2])
-        )
-        if len(cand) == 0:
-            continue
+    score = np.full(len(sub), np.inf)
+    close = np.zeros(len(sub), dtype=bool)
+    todo = []  # per link: points whose cell sample fails but a neighbour cell's may pass
+
+    def run(link, cand, neighbours):
         T = Ts[link.name]
         R, t = T[:3, :3], T[:3, 3]
         local = (np.take(sub, cand, axis=0) - t) @ R  # world -> link: R^T (p - t)
         if view_point is None:
-            ins = _test_link(local, None, params.margin_m, params.margin_m, link, t_pad)
-        else:
-            rays_c = np.take(rays_w, cand, axis=0) @ R
-            ins = _test_link(
-                local, rays_c, np.take(a_all, cand), np.take(lat_all, cand), link, t_pad
-            )
-        hit[cand[ins]] = True
+            m = params.margin_m
+            return _test_link(local, None, m, m, link, t_pad, neighbours)
+        rays_c = np.take(rays_w, cand, axis=0) @ R
+        a, lat = np.take(a_all, cand), np.take(lat_all, cand)
+        return _test_link(local, rays_c, a, lat, link, t_pad, neighbours)
+
+    # pass 1: every link, the cell's sample only (most robot points pass there, so that the
+    # 6 neighbour cells are tried only for the points that no link's cell sample takes); the
+    # small links first: their boxes lie in those of the long links they hang on, whose own
+    # points seldom lie in theirs
+    vol = [float(np.prod(bhi - blo)) for blo, bhi in boxes]
+    for k in np.argsort(vol, kind="stable"):
+        link, (blo, bhi) = links[k], boxes[k]
+        blo, bhi = blo - pad, bhi + pad
+        # one coordinate on all, the others on the survivors
+        cand = np.flatnonzero((sx >= blo[0]) & (sx <= bhi[0]) & ~hit)
+        y, z = np.take(sy, cand), np.take(sz, cand)
+        cand = np.compress((y >= blo[1]) & (y <= bhi[1]) & (z >= blo[2]) & (z <= bhi[2]), cand)
+        if len(cand) == 0:
+            continue
+        idx, ins, q, d2, maybe = run(link, cand, False)
+        cand = np.take(cand, idx)
+        got = np.compress(ins, cand)
+        hit[got] = True
+        score[got] = np.compress(ins, q)
+        close[np.compress(d2 <= reach * reach, cand)] = True
+        todo.append((link, np.compress(maybe, cand)))
+    # pass 2: the neighbour cells' samples
+    for link, cand in todo:
+        cand = np.compress(~np.take(hit, cand), cand)
+        if len(cand) == 0:
+            continue
+        idx, ins, q, _, _ = run(link, cand, True)
+        got = np.compress(ins, np.take(cand, idx))
+        hit[got] = True
+        score[got] = np.compress(ins, q)
+    if hypothesis:  # (it needs the sensor's noise model: a view point)
+        cand, d2_obj = _object_hypothesis(
+            sub,
+            hit,
+            close,
+            tol,
+            rays_w,
+            params.model_error_m,
+            params.object_radius_m,
+            glo,
+            (sx, sy, sz),
+        )
+        # the nearer hypothesis in noise units: object where it is nearer than the (first
+        # passing) robot sample, then against the robot's best sample over every link
+        win = np.take(score, cand) > d2_obj
+        cand, d2_obj = cand[win], d2_obj[win]
+        if len(cand):
+            best = np.full(len(cand), np.inf)
+            P = np.take(sub, cand, axis=0)
+            for link, (blo, bhi) in zip(links, boxes, strict=True):
+                inb = np.flatnonzero(np.all((blo - pad <= P) & (bhi + pad >= P), axis=1))
+                if len(inb):
+                    idx, _, q, _, _ = run(link, np.take(cand, inb), True)
+                    best[inb[idx]] = np.fmin(best[inb[idx]], q)
+            hit[cand[best > d2_obj]] = False
     is_robot[near[hit]] = True
     return is_robot
 
