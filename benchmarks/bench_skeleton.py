@@ -17,7 +17,10 @@ different machines compare as ratios. If pc-skeletor is importable its time on t
 printed with the ratio. ``--agreement CACHE`` compares the two segmentation methods on the
 cached simulated recordings of ``benchmarks/eval_vision_sim.py --cache CACHE``; with
 ``--reference PICKLE`` it saves (first run) or compares against (later runs) every cached frame's
-object pixels and skeleton, the check that a speed-up leaves the results alone.
+object pixels and skeleton, the check that a speed-up leaves the results alone (it also prints
+the largest point difference over the frames whose object pixels are the same). A plate's
+per-point field and normals (``VectorField.directions`` / ``.normals``, shown only) are computed
+on first access, so the "field" column of a plate frame leaves them out.
 """
 
 from __future__ import annotations
@@ -370,13 +373,15 @@ def _reference(cache: str, path: str) -> None:
         return float(max(d.min(axis=1).max(), d.min(axis=0).max()))
 
     n = same = same_alone = 0
-    js, errs, errs_alone = [], [], []
+    js, errs, errs_alone, dpts = [], [], [], []
     for key, a in base.items():
         b = out.get(key)
         if a is None or b is None:
             continue
         n += 1
         js.append(np.count_nonzero(a[0] & b[0]) / max(np.count_nonzero(a[0] | b[0]), 1))
+        if np.array_equal(a[0], b[0]) and len(a[1]):
+            dpts.append(float(np.abs(a[1] - b[1]).max()))  # the same pixels: their points
         same += (a[4] and a[4][0]) == (b[4] and b[4][0])
         alone = skeleton_of(a[1], a[2], a[3])
         same_alone += (a[4] and a[4][0]) == (alone and alone[0])
@@ -394,7 +399,8 @@ def _reference(cache: str, path: str) -> None:
     print(f"\nagreement with the reference {ref} ({n} frames of {cache})")
     print(
         f"  object pixels: Jaccard median {np.median(js):.4f}, min {js.min():.4f}, "
-        f"{int((js == 1.0).sum())}/{n} identical"
+        f"{int((js == 1.0).sum())}/{n} identical; largest point difference on those "
+        f"{max(dpts, default=0.0):.3g} m"
     )
     print(f"  whole frame:  same topology {same}/{n}; largest node shift {mm(errs)} mm")
     print(

@@ -1,6 +1,9 @@
-"""Speed paths of the skeleton (issue 3) against the computations they replace: the object
+"""Speed paths of the vision pipeline (issue 3) against the computations they replace: the object
 scale's principal frame on a capped subset (``SkeletonParams.max_frame_points``, None: every
-point) and the prefix-sum skeletal points of a plate."""
+point), the prefix-sum skeletal points of a plate, the shifted-OR square dilation of the plane
+patch widths (``scipy.ndimage.binary_dilation``), the in-place back-projection of the organised
+path (the plain formula, bit for bit) and a plate's per-point field and normals computed on first
+access (the eager computation's values)."""
 
 from __future__ import annotations
 
@@ -85,3 +88,72 @@ def test_plate_skeletal_points_prefix_sums_match_the_dense_test():
     dense = _skeletal_points(dataclasses.replace(vf, smoothed=v), SkeletonParams(), None)
     assert np.isfinite(fast).all()
     np.testing.assert_allclose(fast[:-1], dense[:-1], atol=1e-12)
+
+
+@pytest.mark.parametrize("size", [1, 2, 3, 4, 5])
+def test_square_dilation_is_binary_dilation(size):
+    from scipy.ndimage import binary_dilation
+
+    from artimodel.vision.segmentation import _dilate_square
+
+    rng = np.random.default_rng(size)
+    for shape in [(1, 1), (1, 7), (6, 1), (3, 4), (17, 23), (40, 31)]:
+        for fill in (0.02, 0.2, 0.7):
+            occ = rng.random(shape) < fill
+            want = binary_dilation(occ, structure=np.ones((size, size), dtype=bool))
+            np.testing.assert_array_equal(_dilate_square(occ, size), want)
+
+
+def test_back_projection_in_place_is_the_plain_formula():
+    from artimodel.vision.organised import _back_project
+
+    intr = sy.kinect_intrinsics()
+    rng = np.random.default_rng(2)
+    T = CAM
+    rows, cols = rng.integers(0, intr.height, 500), rng.integers(0, intr.width, 500)
+    z = rng.uniform(0.5, 4.0, 500)
+    x = (cols - intr.cx) * (z / intr.fx)
+    y = (rows - intr.cy) * (z / intr.fy)
+    want = np.column_stack([T[k, 0] * x + T[k, 1] * y + T[k, 2] * z + T[k, 3] for k in range(3)])
+    np.testing.assert_array_equal(_back_project(rows, cols, z, intr, T), want)  # same bits
+
+
+def test_plate_field_and_normals_are_computed_on_first_access():
+    import pickle
+
+    from artimodel.vision.vector_field import (
+        FieldParams,
+        _Deferred,
+        _plate_field,
+        _sign_reference,
+        compute_vector_field,
+        estimate_normals,
+        orient,
+    )
+
+    pts, _ = sy.synthetic_cloud(
+        sy.door_plate(),
+        sy.look_at([0.4, -1.8, 1.3], [0.0, 0.0, 0.75]),
+        rng=np.random.default_rng(5),
+    )
+    base = np.array([0.0, 0.0, 1.0])
+    vf = compute_vector_field(pts, base_normal=base)
+    assert vf.scale.plane_like
+    assert type(object.__getattribute__(vf, "directions")) is _Deferred
+    assert type(object.__getattribute__(vf, "normals")) is _Deferred
+    # a pickled copy evaluates them (its state holds arrays only)
+    copy = pickle.loads(pickle.dumps(vf))
+    assert isinstance(object.__getattribute__(copy, "directions"), np.ndarray)
+    p = FieldParams()
+    W = vf.support
+    v, _, d_c = _plate_field(W, vf.scale, p, np.random.default_rng(p.random_state))
+    ref, alt = _sign_reference(vf.scale, base)
+    np.testing.assert_array_equal(vf.directions, orient(v, ref, alt))
+    assert vf.cut_m == d_c and vf.ball_m == float("inf")
+    np.testing.assert_array_equal(vf.normals, estimate_normals(W, cKDTree(W), p.normal_neighbours))
+    assert isinstance(object.__getattribute__(vf, "directions"), np.ndarray)  # stored
+    np.testing.assert_array_equal(copy.directions, vf.directions)
+    np.testing.assert_array_equal(copy.normals, vf.normals)
+    # ROSA needs the normals: computed at once
+    rosa = compute_vector_field(pts, FieldParams(method="rosa"), base_normal=base)
+    assert isinstance(object.__getattribute__(rosa, "normals"), np.ndarray)

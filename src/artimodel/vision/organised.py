@@ -41,6 +41,11 @@ Speed (``--frames-only``): segmentation about 2x faster (car_door 40 vs 80 ms CP
 with np.take / np.compress in place of fancy and boolean indexing (4-5x slower on (n, 3) arrays
 with this numpy) and the robot's forward kinematics cached per pose, 34 vs 45 ms on a quiet
 machine (planes 9.5 vs 14.5), every result unchanged (``--agreement CACHE --reference``).
+Flat (row-major) indices with np.take instead of 2-D fancy indexing of the sample and pixel
+grids, the back-projection in place, the candidate pixels found in row-major order (no sort of
+the object's points) and the plane patches' dilation by shifted ORs: samples 5.3 -> 4.0 ms,
+full resolution 9.6 -> 7.7 ms on the car_door frame (minimum CPU of 30 interleaved runs on a
+loaded machine), every array of every cached frame unchanged bit for bit.
 """
 
 from __future__ import annotations
@@ -79,9 +84,17 @@ def _back_project(rows, cols, z, intr: Intrinsics, T: NDArray) -> NDArray[np.flo
     """World points of pixels (rows, cols) with depth z, shape (n, 3)."""
     x = (cols - intr.cx) * (z / intr.fx)
     y = (rows - intr.cy) * (z / intr.fy)
-    out = np.empty((len(z), 3))
-    for k in range(3):
-        out[:, k] = T[k, 0] * x + T[k, 1] * y + T[k, 2] * z + T[k, 3]
+    n = len(z)
+    out = np.empty((n, 3))
+    acc, tmp = np.empty(n), np.empty(n)
+    for k in range(3):  # T[k, 0] x + T[k, 1] y + T[k, 2] z + T[k, 3], in place (same rounding)
+        np.multiply(x, T[k, 0], out=acc)
+        np.multiply(y, T[k, 1], out=tmp)
+        acc += tmp
+        np.multiply(z, T[k, 2], out=tmp)
+        acc += tmp
+        acc += T[k, 3]
+        out[:, k] = acc
     return out
 
 
@@ -145,13 +158,17 @@ def _grid_clusters(
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     H, W = shape
-    img = np.full((H + 2, W + 2), -1, dtype=np.int64)
-    img[r + 1, c + 1] = np.arange(n)
+    W2 = W + 2
+    # the padded grid of sample indices, flat: np.take of flat indices costs half of 2-D fancy
+    # indexing
+    img = np.full((H + 2) * W2, -1, dtype=np.int64)
+    base = (r + 1) * W2 + (c + 1)
+    img[base] = np.arange(n)
     tol2 = tol * tol
     nbs = {}
     ea, eb = [], []
     for dr, dc in ((0, 1), (1, -1), (1, 0), (1, 1)):
-        nb = img[r + 1 + dr, c + 1 + dc]
+        nb = np.take(img, base + (dr * W2 + dc))
         nbs[(dr, dc)] = nb
         has = np.flatnonzero(nb >= 0)
         b = np.take(nb, has)
@@ -179,7 +196,7 @@ def _grid_clusters(
     for dr, dc in ((0, 1), (1, -1), (1, 0), (1, 1), (0, -1), (-1, 1), (-1, 0), (-1, -1)):
         nb = nbs.get((dr, dc))
         if nb is None:
-            nb = img[r + 1 + dr, c + 1 + dc]
+            nb = np.take(img, base + (dr * W2 + dc))
         ok = nb >= 0
         border |= ~ok | (np.take(frag, np.where(ok, nb, 0)) != frag)
     bi = np.flatnonzero(border)
@@ -294,24 +311,29 @@ def object_cloud_organised(
         vpad = np.zeros((Hc * s, Wc * s), dtype=bool)
         vpad[:H, :W] = valid
     vc = np.zeros((Hc, Wc), dtype=bool)
-    first = np.zeros((Hc, Wc), dtype=np.int64)
-    nb = np.zeros((Hc, Wc), dtype=np.int8)
+    first = np.zeros((Hc, Wc), dtype=np.int8 if s * s <= 127 else np.int64)
+    nb = np.zeros((Hc, Wc), dtype=np.int8 if s * s <= 127 else np.int64)
     for k in range(s * s - 1, -1, -1):  # the last assignment is the first pixel with depth
         v = vpad[k // s :: s, k % s :: s]
         np.copyto(first, k, where=v)  # (boolean-mask assignment is ~5x slower)
         vc |= v
         nb += v
-    orow, ocol = np.divmod(first, s)
-    rc, cc = np.nonzero(vc)
-    sr, sc = rc * s + orow[rc, cc], cc * s + ocol[rc, cc]
-    z = depth[sr, sc]
+    # flat (row-major) indices and np.take: 2-D fancy indexing costs ~2x more
+    cell = np.flatnonzero(vc)  # the cells with a sample, in the order of np.nonzero
+    rc, cc = np.divmod(cell, Wc)
+    orow, ocol = np.divmod(np.take(first.reshape(-1), cell).astype(np.int64), s)
+    sr, sc = rc * s + orow, cc * s + ocol
+    depth_flat, valid_flat = depth.reshape(-1), valid.reshape(-1)
+    z = np.take(depth_flat, sr * W + sc)
     P = _back_project(sr, sc, z, intr, T)
     n_s = len(P)
     f = 0.5 * (intr.fx + intr.fy)
     # voxels a sample stands for: its pixels' footprint, at most one voxel per pixel
-    w = nb[rc, cc] * np.minimum(1.0, VOXELS_PER_FOOTPRINT * (z / (f * params.voxel_m)) ** 2)
+    w = np.take(nb.reshape(-1), cell) * np.minimum(
+        1.0, VOXELS_PER_FOOTPRINT * (z / (f * params.voxel_m)) ** 2
+    )
     idx_img = np.full((Hc, Wc), -1, dtype=np.int64)
-    idx_img[rc, cc] = np.arange(n_s)
+    idx_img.reshape(-1)[cell] = np.arange(n_s)
     t1 = time.process_time()
     timings["voxels"] = t1 - t0
     # --- self-filter on the samples ----------------------------------------------------------
@@ -339,7 +361,7 @@ def object_cloud_organised(
     cur = np.flatnonzero(~robot_s)
     # (np.take / np.compress: numpy's fancy and boolean indexing of (n, 3) arrays is 4-5x slower)
     V, Wt = np.take(P, cur, axis=0), np.take(w, cur)
-    sub = ((rc[cur] | cc[cur]) & 1) == 0
+    sub = ((np.take(rc, cur) | np.take(cc, cur)) & 1) == 0
     searchable = sub.copy()
     robot_idx = np.flatnonzero(robot_s)
     RV = P[robot_idx]
@@ -400,18 +422,18 @@ def object_cloud_organised(
     is_member = alive.copy()
     is_member[robot_idx[bridge_ok]] = True
     members = np.flatnonzero(is_member)
-    MP = P[members]
+    MP = np.take(P, members, axis=0)
     tol2 = params.cluster_tolerance_m**2
-    mr, mcol = rc[members], cc[members]
+    mr, mcol = np.take(rc, members), np.take(cc, members)
     half = max(1, s // 2)
 
-    msr, msc = sr[members], sc[members]
+    msr, msc = np.take(sr, members), np.take(sc, members)
 
     def between(dr, dcol, i):
-        r = np.minimum(msr[i] + dr * half, H - 1)
-        c = np.clip(msc[i] + dcol * half, 0, W - 1)
-        zz = depth[r, c]
-        zz = np.where(valid[r, c], zz, np.nan)
+        r = np.minimum(np.take(msr, i) + dr * half, H - 1)
+        c = np.clip(np.take(msc, i) + dcol * half, 0, W - 1)
+        fl = r * W + c
+        zz = np.where(np.take(valid_flat, fl), np.take(depth_flat, fl), np.nan)
         return _back_project(r, c, zz, intr, T)
 
     lab = _grid_clusters(
@@ -423,8 +445,12 @@ def object_cloud_organised(
         between if s > 1 else None,
         params.cluster_tolerance_m + 0.5 * params.voxel_m,
     )
-    is_obj = alive[members]
-    sizes = np.bincount(lab[is_obj], weights=w[members][is_obj], minlength=int(lab.max()) + 1)
+    is_obj = np.take(alive, members)
+    obj_m = np.flatnonzero(is_obj)
+    lab_obj = np.take(lab, obj_m)
+    sizes = np.bincount(
+        lab_obj, weights=np.take(w, np.take(members, obj_m)), minlength=int(lab.max()) + 1
+    )
     best = int(np.argmax(sizes))
     order = np.sort(sizes[sizes > 0])[::-1]
     if sizes[best] < params.min_cluster_points:
@@ -437,7 +463,7 @@ def object_cloud_organised(
     candidates = [int(k) for k in np.flatnonzero(sizes >= min_piece) if k != best]
     # the pieces' samples on a voxel-sized sub-grid suffice for a 12 cm gap
     chosen = _join_occluded_pieces(
-        MP[is_obj], lab[is_obj], best, candidates, params.occlusion_gap_m
+        np.take(MP, obj_m, axis=0), lab_obj, best, candidates, params.occlusion_gap_m
     )
     keep_s = np.zeros(n_s, dtype=bool)
     keep_s[members[np.isin(lab, list(chosen))]] = True
@@ -448,27 +474,30 @@ def object_cloud_organised(
     # (i+1, j), (i, j+1), (i+1, j+1). Candidates: the pixels of the cells touching a kept
     # sample, and of the ring of cells around them (a pixel whose 4 samples have no depth or
     # lie on another surface may be within cluster_tolerance_m of a sample one cell farther)
-    keep_img = np.zeros((Hc, Wc), dtype=bool)
-    keep_img[rc, cc] = keep_s
+    keep_img = np.zeros(Hc * Wc, dtype=bool)
+    keep_img[cell] = keep_s
+    keep_img = keep_img.reshape(Hc, Wc)
     touch = _shift_or(keep_img)
-    ci, cj = np.nonzero(_dilate(touch))
+    cand_cells = _dilate(touch)
     full = np.zeros((Hc, Wc), dtype=bool)  # cells whose 4 samples are all kept
     full[:-1, :-1] = keep_img[:-1, :-1] & keep_img[1:, :-1] & keep_img[:-1, 1:] & keep_img[1:, 1:]
-    ar = np.arange(s)
-    pr = (ci[:, None, None] * s + ar[None, :, None]).repeat(s, axis=2).reshape(-1)
-    pc = (cj[:, None, None] * s + ar[None, None, :]).repeat(s, axis=1).reshape(-1)
-    inside = (pr < H) & (pc < W)
-    pr, pc = np.compress(inside, pr), np.compress(inside, pc)
-    ok = valid[pr, pc]
-    pr, pc = np.compress(ok, pr), np.compress(ok, pc)
+    # the candidates' valid pixels in row-major order (so the object's points come out in the
+    # order of input_mask without a sort): the candidate cells blown up to pixels
+    cand_pix = np.repeat(np.repeat(cand_cells, s, axis=0), s, axis=1)[:H, :W]
+    cand_pix &= valid
+    pix = np.flatnonzero(cand_pix)  # flat pixel index, increasing
+    pr, pc = np.divmod(pix, W)
     i0, j0 = pr // s, pc // s
-    PP = _back_project(pr, pc, depth[pr, pc], intr, T)
+    PP = _back_project(pr, pc, np.take(depth_flat, pix), intr, T)
     t5 = time.process_time()
     timings["full.candidates"] = t5 - t4
+    idx_flat = idx_img.reshape(-1)
     # interior (all 4 samples kept): kept when within cluster_tolerance_m of its first sample
     obj_pix = np.zeros(len(pr), dtype=bool)
-    inner = np.flatnonzero(full[i0, j0])
-    dd = np.take(PP, inner, axis=0) - np.take(P, idx_img[i0[inner], j0[inner]], axis=0)
+    inner = np.flatnonzero(np.take(full.reshape(-1), i0 * Wc + j0))
+    dd = np.take(PP, inner, axis=0) - np.take(
+        P, np.take(idx_flat, np.take(i0, inner) * Wc + np.take(j0, inner)), axis=0
+    )
     near = np.einsum("ij,ij->i", dd, dd) <= tol2
     obj_pix[inner[near]] = True
     # the others: the nearest (3-D) of the 4 samples around, else of the 12 around those,
@@ -479,29 +508,36 @@ def object_cloud_organised(
 
     def nearest(sel, offsets):
         Ps = np.take(PP, sel, axis=0)
+        i0s, j0s = np.take(i0, sel), np.take(j0, sel)
+        bd, bk = np.take(best_d2, sel), np.take(best_k, sel)
         for di, dj in offsets:
-            ii = np.clip(i0[sel] + di, 0, Hc - 1)
-            jj = np.clip(j0[sel] + dj, 0, Wc - 1)
-            k = idx_img[ii, jj]
+            ii = np.clip(i0s + di, 0, Hc - 1)
+            jj = np.clip(j0s + dj, 0, Wc - 1)
+            k = np.take(idx_flat, ii * Wc + jj)
             okk = k >= 0
             dd = Ps - np.take(P, np.where(okk, k, 0), axis=0)
             d2 = np.where(okk, np.einsum("ij,ij->i", dd, dd), np.inf)
-            better = d2 < best_d2[sel]
-            best_d2[sel[better]] = d2[better]
-            best_k[sel[better]] = k[better]
+            better = d2 < bd
+            bd = np.where(better, d2, bd)
+            bk = np.where(better, k, bk)
+        best_d2[sel] = bd
+        best_k[sel] = bk
 
     nearest(rest, [(0, 0), (1, 0), (0, 1), (1, 1)])
-    far = rest[best_d2[rest] > tol2]
+    far = rest[np.take(best_d2, rest) > tol2]
     if len(far):
         ring = [(di, dj) for di in (-1, 0, 1, 2) for dj in (-1, 0, 1, 2)]
         nearest(far, [o for o in ring if not (0 <= o[0] <= 1 and 0 <= o[1] <= 1)])
-    got = rest[(best_k[rest] >= 0) & (best_d2[rest] <= tol2)]
-    obj_pix[got[keep_s[best_k[got]]]] = True
+    bk_rest = np.take(best_k, rest)
+    got_i = np.flatnonzero((bk_rest >= 0) & (np.take(best_d2, rest) <= tol2))
+    got = np.take(rest, got_i)
+    obj_pix[got[np.take(keep_s, np.take(bk_rest, got_i))]] = True
     t6 = time.process_time()
     timings["full.nearest"] = t6 - t5
     # the self-filter per pixel near the robot's samples
-    robot_img = np.zeros((Hc, Wc), dtype=bool)
-    robot_img[rc, cc] = robot_s
+    robot_img = np.zeros(Hc * Wc, dtype=bool)
+    robot_img[cell] = robot_s
+    robot_img = robot_img.reshape(Hc, Wc)
     robot_full = np.repeat(np.repeat(robot_img, s, axis=0), s, axis=1)[:H, :W]
     if robot is not None and robot_s.any():
         near_rob = _shift_or(_dilate(robot_img))
@@ -512,15 +548,14 @@ def object_cloud_organised(
             robot_full[pr[test], pc[test]] = rob_pix[test]
         obj_pix &= ~rob_pix
     timings["full.robot"] = time.process_time() - t6
-    obj_full = np.zeros((H, W), dtype=bool)
-    obj_full[pr[obj_pix], pc[obj_pix]] = True
-    input_mask = np.compress(valid.reshape(-1), obj_full.reshape(-1))
-    robot_mask = np.compress(valid.reshape(-1), robot_full.reshape(-1))
-    if params.full_resolution:  # in row-major order, as input_mask
-        sel = np.flatnonzero(obj_pix)
-        obj_points = np.take(PP, sel[np.argsort(pr[sel] * W + pc[sel])], axis=0)
-    else:
-        obj_points = P[keep_s & ~robot_s]
+    obj_full = np.zeros(H * W, dtype=bool)
+    obj_sel = np.flatnonzero(obj_pix)
+    obj_pixels = np.take(pix, obj_sel)
+    obj_full[obj_pixels] = True
+    input_mask = np.compress(valid_flat, obj_full)
+    robot_mask = np.compress(valid_flat, robot_full.reshape(-1))
+    # full resolution: in row-major order, as input_mask (pix increases)
+    obj_points = np.take(PP, obj_sel, axis=0) if params.full_resolution else P[keep_s & ~robot_s]
     timings["full_resolution"] = time.process_time() - t4
     timings["total"] = time.process_time() - t0
     return ObjectCloud(
@@ -529,7 +564,7 @@ def object_cloud_organised(
         robot_mask=robot_mask,
         planes=planes,
         cluster_sizes=[int(round(v)) for v in order],
-        n_input=int(valid.sum()),
+        n_input=int(np.count_nonzero(valid_flat)),
         n_voxels=n_s,
         n_robot_removed=int(robot_s.sum()),
         base_normal=base_normal,

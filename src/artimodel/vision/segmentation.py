@@ -27,7 +27,9 @@ voxel grid sorts int32 keys once (:func:`artimodel.geometry.voxel_downsample`); 
 are compacted as background planes go, so later RANSAC rounds see a fraction of the cloud; RANSAC
 refits on an even spread of at most 10k inliers (:func:`artimodel.geometry.fit_plane`, from the
 3 x 3 scatter matrix) and counts all inliers once; a plane's patch width is measured on a 2-D
-grid in the plane (``scipy.ndimage.label``) instead of a KD-tree over coarse voxels.
+grid in the plane (``scipy.ndimage.label``) instead of a KD-tree over coarse voxels (the organised
+path's reach across empty cells is a dilation by shifted ORs, :func:`_dilate_square`: the output
+of ``binary_dilation``, ~0.5 ms less per plane).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import binary_dilation, label
+from scipy.ndimage import label
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
@@ -216,6 +218,17 @@ class ObjectCloud:
         }
 
 
+def _fit_plane(pts: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`artimodel.geometry.fit_plane` of a checked C-contiguous (n, 3) float64 array (the
+    same operations, so the same bits, without its input check: RANSAC calls it on its own
+    inliers twice per plane)."""
+    n = len(pts)
+    c = (np.ones(n) @ pts) / n
+    S = pts.T @ pts - n * np.outer(c, c)
+    _, v = np.linalg.eigh(S)
+    return v[:, 0], c
+
+
 def ransac_plane(
     points: NDArray[np.float64],
     distance_m: float,
@@ -299,7 +312,7 @@ def ransac_plane(
             break
         if len(sel) > max_fit_points:  # the fit's noise is ~1/sqrt(n)
             sel = sel[:: -(-len(sel) // max_fit_points)]
-        normal, c = fit_plane(np.take(spread, sel, axis=0))
+        normal, c = _fit_plane(np.take(spread, sel, axis=0))
         off = -float(normal @ c)
     return normal, float(off), np.abs(points @ normal + off) <= distance_m
 
@@ -330,10 +343,35 @@ def euclidean_clusters(points: NDArray[np.float64], tolerance_m: float) -> NDArr
     return rank[lab].astype(np.int64)
 
 
+def _dilate_square(occ: NDArray[np.bool_], size: int) -> NDArray[np.bool_]:
+    """``scipy.ndimage.binary_dilation(occ, structure=np.ones((size, size)))`` (the same output,
+    its origin included: offsets -(size // 2) .. size - 1 - size // 2) as shifted ORs, separable
+    by axis: ~40x faster than binary_dilation on the 2-D grids of ``_patch_extent``."""
+    lo = -(size // 2)
+    H, W = occ.shape
+    rows = np.zeros_like(occ)
+    for k in range(lo, lo + size):
+        if abs(k) >= H:
+            continue
+        if k >= 0:
+            rows[k:] |= occ[: H - k]
+        else:
+            rows[:k] |= occ[-k:]
+    out = np.zeros_like(occ)
+    for k in range(lo, lo + size):
+        if abs(k) >= W:
+            continue
+        if k >= 0:
+            out[:, k:] |= rows[:, : W - k]
+        else:
+            out[:, :k] |= rows[:, -k:]
+    return out
+
+
 def _label_reach(occ: NDArray[np.bool_], reach: int) -> tuple[NDArray[np.int64], int]:
     """8-connected components of occupied cells, also across gaps of ``reach - 1`` empty cells
     (labels on ``occ``)."""
-    grown = binary_dilation(occ, structure=np.ones((reach, reach), dtype=bool))
+    grown = _dilate_square(occ, reach)
     lab, n = label(grown, structure=np.ones((3, 3), dtype=bool))
     return np.where(occ, lab, 0), n
 

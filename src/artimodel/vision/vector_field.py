@@ -23,7 +23,9 @@ Speed: the ball neighbourhoods are flat (seed, neighbour) pair lists from one
 points once by brute force, and hot paths use np.take / np.compress (fancy and boolean indexing of
 (n, 3) arrays are 4-5x slower with this numpy): about 20 ms for a 5k-point frame on one core,
 results unchanged from the padded k-nearest version (``bench_skeleton.py --agreement CACHE
---reference PICKLE``).
+--reference PICKLE``). A plate's per-point field (``VectorField.directions``, shown in the Fig. 3
+panels; the plate's line follows its axis) and its PCA normals are computed on first access, not
+in :func:`compute_vector_field`: ~4 ms less per car-door frame, the same values when read.
 
 ``method="rosa"`` is the alternative estimator (Tagliasacchi et al. 2009): the least-represented
 direction of the neighbours' surface normals. It is fast and exact on tubes but undefined on a
@@ -32,7 +34,7 @@ plate (all normals are parallel), which is why the paper's cutting plane exists.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -214,9 +216,11 @@ class VectorField:
     points : ndarray, shape (n_points, 3)
         Seeds where the field is evaluated (voxel-grid subsample of the object) [m].
     normals : ndarray, shape (n_points, 3)
-        PCA surface normals.
+        PCA surface normals (plates: computed on first access; the plate's field does not use
+        them).
     directions : ndarray, shape (n_points, 3)
-        Raw field v_i (cutting-plane normals), unit.
+        Raw field v_i (cutting-plane normals), unit (plates: the paper's per-point cut, computed
+        on first access; the skeleton follows the plate's axis, ``smoothed``).
     smoothed : ndarray, shape (n_points, 3)
         Field after eq. (2), unit, sign fixed by the base-plane convention.
     coherence : ndarray, shape (n_points,)
@@ -250,6 +254,39 @@ class VectorField:
     support: NDArray[np.float64] | None = None
     support_spacing_m: float = 0.0
     timings: dict = field(default_factory=dict)
+
+    def __getattribute__(self, name: str):
+        # ``normals`` / ``directions`` may be deferred (plates: shown, never used by the
+        # skeleton): computed on first access, then stored
+        value = object.__getattribute__(self, name)
+        if type(value) is _Deferred:
+            value = value.fn(*value.args)
+            object.__setattr__(self, name, value)
+        return value
+
+    def __getstate__(self) -> dict:
+        return {k: getattr(self, k) for k in vars(self)}  # deferred fields evaluated
+
+
+@dataclass(frozen=True)
+class _Deferred:
+    """A :class:`VectorField` array computed on first access: ``fn(*args)``."""
+
+    fn: object
+    args: tuple
+
+
+def _plate_directions(
+    points: NDArray[np.float64],
+    scale: ObjectScale,
+    params: FieldParams,
+    ref: NDArray[np.float64],
+    alt: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """A plate's raw field (:func:`_plate_field`, the paper's per-point cut), oriented: what
+    ``VectorField.directions`` shows for a plate (the skeleton uses the plate's axis only)."""
+    v, _, _ = _plate_field(points, scale, params, np.random.default_rng(params.random_state))
+    return orient(v, ref, alt)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1118,7 +1155,10 @@ def compute_vector_field(
         # principal axes of the evenly spaced working cloud (the raw cloud is denser where the
         # camera is closer, which tilts its axes)
         scale.frame, scale.extent = _principal(W)
-        normals = estimate_normals(W, tree, params.normal_neighbours)
+        if params.method == "rosa":
+            normals = estimate_normals(W, tree, params.normal_neighbours)
+        else:  # shown only (the plate's field does not use them): computed on first access
+            normals = _Deferred(estimate_normals, (W, tree, params.normal_neighbours))
     else:
         nb = Neighbours.query(
             tree, W, params.ball_factor * r, params.max_neighbours, seeds=S, seed_tree=tree_s
@@ -1132,6 +1172,16 @@ def compute_vector_field(
         else:
             nrm_w = estimate_normals(W, tree, params.normal_neighbours)
             v, R, d_c = rosa_field(W, nrm_w, scale, params, tree, nb)
+    elif scale.plane_like:
+        # the per-point field of a plate is shown, never used (the skeleton follows the plate's
+        # axis, below): computed on first access of VectorField.directions, from a copy of the
+        # scale as it is now (the same values as computing it here)
+        ref, alt = _sign_reference(
+            scale, None if base_normal is None else np.asarray(base_normal, float)
+        )
+        frozen = replace(scale, frame=scale.frame.copy(), extent=scale.extent.copy())
+        v = _Deferred(_plate_directions, (S, frozen, params, ref, alt))
+        R, d_c = float("inf"), params.plate_cut_fraction * r  # what _plate_field returns
     else:
         v, R, d_c = cutting_plane_field(S, normals, scale, params, tree, nb)
     t4 = time.perf_counter()
@@ -1176,7 +1226,7 @@ def compute_vector_field(
     return VectorField(
         points=S,
         normals=normals,
-        directions=orient(v, ref, alt),
+        directions=v if type(v) is _Deferred else orient(v, ref, alt),
         smoothed=orient(sm, ref, alt),
         coherence=coh,
         scale=scale,
