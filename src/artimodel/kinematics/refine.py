@@ -59,6 +59,20 @@ ones at 0 to 15), and the Kinect noise then decides: cabinet door 3 to 13 mm, di
 space sampling of the reference points (handle, edges) and symmetric correspondences each fixed
 some seeds and broke others; they are not used.
 
+**Axis position of a plate, even without the other face.** A flat link's points constrain its
+axis position through the planes it sweeps: moving the axis by d changes the plane at state t by
+(n(t) - n(0)) . d, and over a sweep of T those chord directions fan out by only T / 2, so d along
+the link's mid-sweep normal is weakly observed (the outline and details carry the rest). With Kinect
+noise the car door's vision-only axis position then depends on the random subsample of moving
+points: 1.7 to 28 mm over five ``random_state`` values on one recording (seed 0; axis direction
+0.10 to 0.27 deg, states within 0.3 deg). Every moving point (``max_points=2000``) brought the
+car door's three seeds to 2.0 / 2.2 / 6.9 mm median (from 9.0 / 6.2 / 10.1) but moved the
+dishwasher's seed 0 from 4.4 to 34 mm (the face-flip trade-off above) and the cabinet door's
+seed 1 from 15.5 to 16.9 mm, and it doubles the time, so the default stays 600; a 2-D search of
+the axis position on symmetric point-to-point distances (the states fixed) was as mixed (car door
+seed 0 20 -> 7 mm, seed 2 4 -> 6 mm, cabinet door seed 0 16 -> 29 mm). The joint from the
+demonstrations does not have this weakness (the handle's circle fixes the axis).
+
 Serial chains (``joints[i].parent == i - 1``, e.g. the phone arm; ``single_joint=False``,
 ``refine_chains=True``, or ``chain_joints=n`` when the traces found fewer joints than the
 caller knows) are refined level by level: (a) the frames where the whole moving part moves
