@@ -230,6 +230,12 @@ def observe(
 def _frame_states_from_demo(recording, joint: Joint, frame_t: NDArray) -> NDArray | None:
     """States of frames recorded during a demonstration (same clock), else None.
 
+    Frames taken before that demonstration starts (the object at rest before the arm reaches it,
+    as the simulator's rest frames) get the state of its first sample: nothing moves the object
+    until the robot grasps it. The demonstration is the first one whose time span ends after
+    the last frame and holds at least one frame; when no frame falls inside any demonstration,
+    None.
+
     Returns
     -------
     states : ndarray, shape (n_frames, 1) or None
@@ -237,9 +243,39 @@ def _frame_states_from_demo(recording, joint: Joint, frame_t: NDArray) -> NDArra
     from .kinematics import states_at_times
 
     for demo in recording.demos:
-        if demo.n_samples >= 2 and demo.t[0] <= frame_t.min() and frame_t.max() <= demo.t[-1]:
-            return states_at_times(joint, demo.t, demo.position, frame_t)[:, None]
+        if demo.n_samples < 2 or frame_t.max() > demo.t[-1] or frame_t.max() < demo.t[0]:
+            continue
+        t_q = np.maximum(frame_t, demo.t[0])  # before the demonstration: its start state
+        return states_at_times(joint, demo.t, demo.position, t_q)[:, None]
     return None
+
+
+def _rest_frames(recording, frame_t: NDArray) -> NDArray[np.bool_]:
+    """Which frames were taken before the demonstration they share a clock with started (see
+    :func:`_frame_states_from_demo`), shape (n_frames,); none without such a demonstration."""
+    for demo in recording.demos:
+        if demo.n_samples < 2 or frame_t.max() > demo.t[-1] or frame_t.max() < demo.t[0]:
+            continue
+        return frame_t < demo.t[0]
+    return np.zeros(len(frame_t), dtype=bool)
+
+
+def _grasp_points(joints: list[Joint], demos: list, state: NDArray) -> dict[int, NDArray] | None:
+    """Where the hand held the moving link, moved to the joint ``state`` (single joint with
+    demonstrations; else None): the first sample of every demonstration is a point on the link
+    (``make_state_reference``'s ``link_points``), which tells the link apart where the camera
+    never sees it move (the arm hides it in every frame)."""
+    if len(joints) != 1 or not demos or joints[0].type is JointType.RIGID:
+        return None
+    from .geometry import joint_state_from_points
+    from .kinematics import pose_points
+
+    p = np.array([d.position[0] for d in demos])
+    s = joint_state_from_points(joints[0], p)
+    out = np.array(
+        [pose_points(joints, q[None], [0], [si], state)[0] for q, si in zip(p, s, strict=True)]
+    )
+    return {0: out}
 
 
 def build_model(
@@ -316,8 +352,14 @@ def build_model(
 
     # --- kinematics: traces, joint count, joints ---------------------------------------------
     t0 = time.perf_counter()
+    # frames of the object at rest before the demonstration (arm parked, nothing moves) serve
+    # the state reference, not the vision-only joint (node traces, refinement on the clouds):
+    # the arm appearing between them and the first frame of the demonstration would read as
+    # motion, and the parts it hides in every later frame as a moving link
+    at_rest = _rest_frames(recording, recording.timestamps[idx])
     node_sets = [
-        o.skeleton.nodes if o.skeleton is not None else np.zeros((0, 3)) for o in rep.observations
+        o.skeleton.nodes if o.skeleton is not None and not r else np.zeros((0, 3))
+        for o, r in zip(rep.observations, at_rest, strict=True)
     ]
     if demos:
         rep.demo_fit = fit_joint_from_demos(
@@ -355,7 +397,10 @@ def build_model(
             try:
                 refined, refined_states, rinfo = refine_joints_from_clouds(
                     rep.trace_joints,
-                    [o.points for o in rep.observations],
+                    [
+                        np.zeros((0, 3)) if r else o.points
+                        for o, r in zip(rep.observations, at_rest, strict=True)
+                    ],
                     rep.trace_analysis.frame_states,
                     view_point=eye,
                     random_state=params.random_state,
@@ -465,6 +510,7 @@ def build_model(
             frame_states[usable],
             joints,
             reference_frame=usable.index(k_ref),
+            link_points=_grasp_points(joints, demos, frame_states[k_ref]),
         )
         if rep.observations[k_ref].skeleton is not None:
             skeleton_frame = k_ref

@@ -1,6 +1,7 @@
 """Simulated recordings: contents, ground truth, determinism, force agreement, bad input."""
 
 import hashlib
+import math
 import os
 from pathlib import Path
 
@@ -50,9 +51,11 @@ def test_recording_holds_frames_demos_masks_and_robot(car_door):
     assert gt.extra["object"] == "car_door"
     assert gt.extra["handle_link"] == "door"
     assert gt.extra["links"] == {"static": ["hinge_post"], "joint_0": ["door"]}
-    # frames spread over the opening: states increase to near the upper limit
+    # frame 0 sees the object at rest (closed) before the demonstration; the others spread over
+    # the opening: states increase to near the upper limit
     fs = gt.frame_states[:, 0]
-    assert np.all(np.diff(fs) > 0)
+    assert fs[0] == 0.0
+    assert np.all(np.diff(fs[1:]) > 0)
     assert fs[-1] > 0.8 * gt.joints[0].upper
 
 
@@ -71,11 +74,11 @@ def test_ground_truth_joint_agrees_with_the_handle_trajectory(car_door):
 
 def test_frame_states_equal_pybullet_joint_states(car_door):
     """Replaying the recorded arm pose of a frame, the handle sits where the frame's joint state
-    puts it (the arm holds the handle)."""
+    puts it (the arm holds the handle in every frame after the rest frame)."""
     gt = car_door.ground_truth
     world = make_world("car_door")
     try:
-        for i in range(car_door.n_frames):
+        for i in range(1, car_door.n_frames):
             world.set_object_state(gt.frame_states[i])
             world.set_arm(car_door.robot_positions[i])
             assert np.linalg.norm(world.ee_world() - world.handle_world(0.0)) < 0.02
@@ -83,6 +86,69 @@ def test_frame_states_equal_pybullet_joint_states(car_door):
             assert s[0] == pytest.approx(gt.frame_states[i, 0], abs=1e-9)
     finally:
         world.close()
+
+
+def test_rest_frame_sees_the_object_before_the_arm_reaches_it(car_door):
+    """Frame 0: about a second before the demonstration's clock starts, the object in the state
+    the demonstration starts from, the arm parked away from the handle (its pose recorded), and
+    more of the object in view than while the arm holds the handle."""
+    from artimodel.io.depth_png import read_depth_png
+    from artimodel.sim.world import ARM_REST
+
+    rec = car_door
+    t = rec.timestamps
+    assert t[0] == pytest.approx(-1.0, abs=1e-9) and np.all(t[1:] > 0)
+    assert rec.ground_truth.demos[0].state[0, 0] == pytest.approx(0.0, abs=math.radians(0.5))
+    q0 = rec.robot_positions[0]
+    assert np.allclose(q0[1:], ARM_REST[1:])  # the rest posture turned about the base joint
+    world = make_world("car_door")
+    try:
+        sw = world.swept_points()
+        c = 0.5 * (sw.min(axis=0) + sw.max(axis=0))
+        away = math.remainder(q0[0] - math.atan2(c[1], c[0]), 2 * math.pi)
+        assert abs(away) >= math.radians(89)  # turned away from the object
+        world.set_object_state(rec.ground_truth.frame_states[0])
+        world.set_arm(q0)
+        assert np.linalg.norm(world.ee_world() - world.handle_world(0.0)) > 0.3
+    finally:
+        world.close()
+    masks = [read_depth_png(rec.path / "ground_truth" / "mask" / f"{i:06d}.png") for i in (0, 1)]
+    seen = [int((m >= 10).sum()) for m in masks]
+    assert seen[0] > seen[1]
+
+
+def test_rest_frames_can_be_turned_off(tmp_path):
+    """rest_frames=0: every frame during the opening (the arm on the handle); a negative count
+    is an error."""
+    out = simulate_recording(
+        "drawer",
+        tmp_path / "a",
+        frames=2,
+        demos=1,
+        seed=0,
+        demo_duration_s=1.5,
+        noise="none",
+        rest_frames=0,
+    )
+    rec = load_recording(out)
+    assert rec.n_frames == 2 and np.all(rec.timestamps > 0)
+    with pytest.raises(SimulationError, match="rest frames to be an integer >= 0"):
+        simulate_recording("drawer", tmp_path / "c", frames=3, rest_frames=-1)
+
+
+def test_frame_states_from_the_demonstration_include_the_rest_frame(car_door):
+    """The pipeline's frame states (the demonstration's handle path, same clock) give the rest
+    frame, taken before the demonstration starts, the demonstration's start state."""
+    from artimodel.pipeline import _frame_states_from_demo, _rest_frames
+
+    gt = car_door.ground_truth
+    # the rest frame is told apart (it serves the state reference, not the node traces)
+    assert _rest_frames(car_door, car_door.timestamps).tolist() == [True] + [False] * 4
+    fs = _frame_states_from_demo(car_door, gt.joints[0], car_door.timestamps)
+    assert fs is not None and fs.shape == (car_door.n_frames, 1)
+    assert np.max(np.abs(fs[:, 0] - gt.frame_states[:, 0])) < math.radians(0.5)
+    # frames that all lie before every demonstration: no clock in common, no states
+    assert _frame_states_from_demo(car_door, gt.joints[0], np.array([-5.0, -4.0])) is None
 
 
 def test_demo_force_matches_the_required_force(car_door):

@@ -19,7 +19,7 @@ NAME = "simulate"
 
 def register(subparsers, parents) -> argparse.ArgumentParser:
     from ..sim.objects import BUILTIN_OBJECTS
-    from ..sim.recorder import DEFAULT_DEMOS, DEFAULT_FRAMES
+    from ..sim.recorder import DEFAULT_DEMOS, DEFAULT_FRAMES, DEFAULT_REST_FRAMES
 
     p = subparsers.add_parser(
         NAME,
@@ -46,6 +46,14 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
         type=int,
         default=DEFAULT_FRAMES,
         help=f"number of depth frames (default {DEFAULT_FRAMES})",
+    )
+    p.add_argument(
+        "--rest-frames",
+        type=int,
+        default=DEFAULT_REST_FRAMES,
+        metavar="N",
+        help=f"of the frames, N show the object at rest before the first demonstration, the arm "
+        f"parked out of view (default {DEFAULT_REST_FRAMES}; 0: every frame during the opening)",
     )
     p.add_argument(
         "--demos",
@@ -150,6 +158,7 @@ def run(args) -> Output:
         args.out,
         frames=args.frames,
         demos=args.demos,
+        rest_frames=args.rest_frames,
         seed=args.seed,
         noise=args.noise,
         initial_state=_parse_state(args.initial_state),

@@ -20,6 +20,7 @@ several).
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -32,6 +33,14 @@ from ..types import Joint, JointType
 from ..validation import check_points
 
 __all__ = ["estimate_joint_state", "make_state_reference", "pose_points", "states_at_times"]
+
+#: A link grows over unlabelled reference points within this many voxels of it, and starts
+#: from those within ``_SEED_VOX`` voxels of a known link point (see make_state_reference).
+_GROW_VOX = 2.0
+_SEED_VOX = 3.0
+#: Observed points within this many reference spacings of the static reference are explained
+#: by it and left out of the observation-to-model term (see estimate_joint_state).
+_STATIC_GAP = 1.5
 
 
 def _chain(joints: list[Joint], k: int) -> list[int]:
@@ -107,7 +116,7 @@ def estimate_joint_state(
     reference_state: ArrayLike,
     observed_points: ArrayLike,
     *,
-    max_points: int = 800,
+    max_points: int = 2000,
     grid: int = 41,
     margin: float = 0.15,
     trim: float = 0.95,
@@ -125,7 +134,9 @@ def estimate_joint_state(
     observed_points : array-like, shape (n_obs, 3)
         The object's points in the new frame (world frame).
     max_points : int
-        Reference and observed clouds are randomly subsampled to this many points.
+        The reference's moving points and the observed cloud are each randomly subsampled to
+        this many points (the static reference is used whole: it only tells which observed
+        points it explains).
     grid : int
         Grid values per joint in the coarse search.
     margin : float
@@ -155,36 +166,39 @@ def estimate_joint_state(
     if lab.max(initial=-1) >= n_j:
         raise KinematicsError(f"reference_link refers to joint {lab.max()} of only {n_j} joints")
     rng = np.random.default_rng(random_state)
-    if len(ref) > max_points:
-        keep = rng.choice(len(ref), max_points, replace=False)
-        ref, lab = ref[keep], lab[keep]
-    if len(obs) > max_points:
-        obs = obs[rng.choice(len(obs), max_points, replace=False)]
     moving = lab >= 0
     if not moving.any():
         raise KinematicsError(
             "Expected some reference points on a moving link (reference_link >= 0), got none; "
             "rebuild the reference with make_state_reference"
         )
-    tree_obs = cKDTree(obs)
-    movable = [j for j in range(n_j) if joints[j].type is not JointType.RIGID]
-    static_pts = ref[~moving]
-    # Point spacing of the reference; distances are truncated at ``tau`` (robust to occlusion and
-    # clutter without discarding a fixed share of the points, which could be the whole moving
-    # part when it is small next to the static base).
+    # Point spacing of the reference (all of it); distances are truncated at ``tau`` (robust to
+    # occlusion and clutter without discarding a fixed share of the points, which could be the
+    # whole moving part when it is small next to the static base).
     spacing = float(np.median(cKDTree(ref).query(ref, k=2)[0][:, 1]))
     tau = max(4.0 * spacing, 1e-4)
+    static_pts = ref[~moving]
+    # the moving links carry the state: subsampled on their own (a small lever next to a large
+    # static base keeps all its points)
+    mov_pts, mov_lab = ref[moving], lab[moving]
+    if len(mov_pts) > max_points:
+        keep = np.sort(rng.choice(len(mov_pts), max_points, replace=False))
+        mov_pts, mov_lab = mov_pts[keep], mov_lab[keep]
+    if len(obs) > max_points:
+        obs = obs[rng.choice(len(obs), max_points, replace=False)]
+    tree_obs = cKDTree(obs)
+    movable = [j for j in range(n_j) if joints[j].type is not JointType.RIGID]
     # observed points the static part explains carry no information on the state
     if len(static_pts):
         d_static = cKDTree(static_pts).query(obs, k=1)[0]
-        obs_moving = obs[d_static > 1.5 * spacing]
+        obs_moving = obs[d_static > _STATIC_GAP * spacing]
     else:
         obs_moving = obs
     if len(obs_moving) < 3:
         obs_moving = obs
 
     def cost(s: NDArray) -> float:
-        moved = pose_points(joints, ref[moving], lab[moving], rs, s)
+        moved = pose_points(joints, mov_pts, mov_lab, rs, s)
         d1 = np.minimum(tree_obs.query(moved, k=1)[0], tau)
         d2 = np.minimum(cKDTree(moved).query(obs_moving, k=1)[0], tau)
         return 0.5 * (_trimmed(d1, trim) + _trimmed(d2, trim))
@@ -267,22 +281,38 @@ def make_state_reference(
     voxel_m: float | None = None,
     n_test_frames: int = 4,
     accumulate: bool = True,
+    link_points: dict[int, ArrayLike] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
     """Build the reference for :func:`estimate_joint_state` from object clouds of several frames.
 
-    The reference frame (default: the frame with the most points) is voxel-downsampled; every
-    reference point is labelled with the hypothesis that explains the other frames best: moved to
-    each test frame's states as static (-1) or as carried by joint k, the label whose moved point
-    lies nearest to that frame's cloud (median over ``n_test_frames`` frames whose states differ
-    most from the reference's). Points that no motion distinguishes (on an axis) stay static.
+    The reference frame (default: the frame with the most points; in a simulated recording the
+    frame of the object at rest with the arm parked clear) is voxel-downsampled, and every
+    reference point is labelled static (-1) or carried by joint k from how the other frames see
+    it. For each hypothesis the point is moved to every other frame's states; the frames in which
+    that moves it by more than 2 voxels are the informative ones, and over them the median
+    nearest-neighbour distance to the frame's cloud is taken at the point's place (static) and at
+    its moved place. The point is on link k when its moved place is seen (median within the
+    "seen" tolerance) and nearer than its place by half a voxel; medians over all the informative
+    frames, not a few extreme ones, so that an arm hiding part of the object in a minority of
+    frames, or a static part that looks like itself turned by the frames' states (a square post
+    turned by ~90 degrees), does not make a static point moving. The "seen" tolerance is 1.5
+    voxels, or the sensor's noise when larger (measured on the frame nearest in state).
+
+    A point seen neither in place nor moved in (nearly: < 20 %) any informative frame moved
+    behind an occluder: the arm that holds a tap's lever hides it in every frame of the opening.
+    Such points join a moving link they touch (within 2 voxels, pass after pass), starting from
+    the link's seen points or from ``link_points`` (where the hand held the link). Finally,
+    moving points that every state of their joint maps back onto the reference (within a voxel:
+    a hub's face turning about its own centre) are relabelled static: they tell no state apart.
 
     With ``accumulate``, the moving links are then completed from every other frame: a link seen
-    edge-on or half occluded in the reference frame (a tap's lever: 18 of 744 points) is seen
-    better in others. A point of frame i farther than 1.5 voxels from the static reference is
-    moved back to the reference states through the joint hypothesis that brings it nearest to
-    that link's points (within 3 voxels); it is kept when a point of another frame lies within 1.5
-    voxels of it (a one-frame point is noise, a robot remnant or a mislabel). Links grow from their
-    reference points, pass after pass, until no voxel is added.
+    edge-on or half occluded in the reference frame is seen better in others. A point of frame i
+    farther than 1.5 voxels from the static reference is moved back to the reference states
+    through the joint hypothesis that brings it nearest to that link's points (within 3 voxels);
+    it is kept when more other frames see it there, moved with the link, than see it in place (a
+    static part the reference frame does not show) and at least one does (a one-frame point is
+    noise, a robot remnant or a mislabel). Links grow from their reference points, pass after
+    pass, until no voxel is added.
 
     Parameters
     ----------
@@ -296,6 +326,12 @@ def make_state_reference(
     voxel_m : float, optional
         Voxel size; default 1/100 of the reference cloud's diagonal.
     n_test_frames : int
+        A point is labelled from at least this many informative frames (or all the other
+        frames when there are fewer); with fewer it stays static.
+    accumulate : bool
+    link_points : dict of int to array-like, each shape (n_k, 3), optional
+        Points known to lie on the child link of joint k at the reference state (the grasped
+        handle: ``pipeline`` passes the demonstrations' first handle positions moved to it).
 
     Returns
     -------
@@ -332,37 +368,168 @@ def make_state_reference(
     lab = np.full(len(ref), -1, dtype=np.int64)
     if n_j == 0:
         return ref, lab, rs
-    # test frames: those whose states differ most from the reference (scaled per joint)
-    span = np.array([max(j.upper - j.lower, 1e-9) for j in joints])
-    diff = np.where(np.isfinite(fs), np.abs(fs - rs) / span, 0.0)
     others = [i for i in range(len(cl)) if usable[i] and i != reference_frame]
     if not others:
         return ref, lab, rs
-    # pick frames maximising each joint's change in turn
-    picks: list[int] = []
-    for r in range(n_test_frames):
-        j = r % n_j
-        order = sorted(others, key=lambda i: -diff[i, j])
-        for i in order:
-            if i not in picks:
-                picks.append(i)
-                break
-    trees = {i: cKDTree(cl[i]) for i in picks}
-    hyps = [-1] + [k for k in range(n_j) if joints[k].type is not JointType.RIGID]
-    errs = np.zeros((len(hyps), len(picks), len(ref)))
-    for hi, h in enumerate(hyps):
-        for pi, i in enumerate(picks):
-            moved = ref if h < 0 else pose_points(joints, ref, np.full(len(ref), h), rs, fs[i])
-            errs[hi, pi] = trees[i].query(moved, k=1)[0]
-    med = np.median(errs, axis=1)  # (n_hyps, n_ref)
-    best = np.argmin(med, axis=0)
-    # static unless a moving hypothesis is clearly better (by half a voxel)
-    static_err = med[0]
-    best_err = med[best, np.arange(len(ref))]
-    lab = np.where(static_err - best_err > 0.5 * vox, np.asarray(hyps)[best], -1).astype(np.int64)
+    seeds = {}
+    for k, p in (link_points or {}).items():
+        if not (0 <= int(k) < n_j):
+            raise KinematicsError(f"Expected link_points keyed by joint index < {n_j}, got {k!r}")
+        seeds[int(k)] = check_points(p, f"link_points[{k}]", min_points=1)
+    near = _seen_tolerance(cl, fs, joints, ref, rs, others, vox)
+    lab = _label_by_support(cl, fs, joints, ref, rs, others, vox, n_test_frames, seeds, near)
     if accumulate:
         ref, lab = _accumulate_moving_links(cl, fs, joints, ref, lab, rs, usable, vox, max_points)
+    lab = _invariant_to_static(joints, ref, lab, rs, vox)
     return ref, lab, rs
+
+
+def _invariant_to_static(
+    joints: list[Joint],
+    ref: NDArray[np.float64],
+    lab: NDArray[np.int64],
+    rs: NDArray[np.float64],
+    vox: float,
+    n_states: int = 9,
+) -> NDArray[np.int64]:
+    """Relabel static the moving points whose surface looks the same in every state: moved by
+    their joint to ``n_states`` states over its limits, they stay within a voxel of the reference
+    (a hub's top face turning about its own centre, a rod sliding along itself). They tell no
+    state apart and, left on the link, pull the estimate towards the reference state wherever
+    the observation shows that surface."""
+    out = lab.copy()
+    tree = cKDTree(ref)
+    for k in np.unique(lab[lab >= 0]):
+        sel = np.flatnonzero(lab == k)
+        j = joints[int(k)]
+        worst = np.zeros(len(sel))
+        for v in np.linspace(j.lower, j.upper, n_states):
+            st = rs.copy()
+            st[int(k)] = v
+            moved = pose_points(joints, ref[sel], lab[sel], rs, st)
+            worst = np.maximum(worst, tree.query(moved, k=1)[0])
+        out[sel[worst <= vox]] = -1
+    return out
+
+
+def _seen_tolerance(
+    clouds: list[NDArray[np.float64]],
+    fs: NDArray[np.float64],
+    joints: list[Joint],
+    ref: NDArray[np.float64],
+    rs: NDArray[np.float64],
+    others: list[int],
+    vox: float,
+) -> float:
+    """Distance within which a frame "sees" a reference point: 1.5 voxels, or the sensor's
+    noise when larger, measured on the other frame nearest in state when nothing moves between
+    the two by more than a voxel (the upper quartile of the reference points' nearest-neighbour
+    distances to it: a Kinect at 1.7 m puts a third of a static surface farther than 1.5 voxels
+    from the same surface in the next frame)."""
+    base = 1.5 * vox
+    if not others or not len(joints):
+        return base
+    span = np.array([max(j.upper - j.lower, 1e-9) for j in joints])
+    i = min(others, key=lambda f: float(np.max(np.abs(fs[f] - rs) / span)))
+    moved = pose_points(
+        joints,
+        ref,
+        np.zeros(len(ref), dtype=np.int64)
+        if len(joints) == 1
+        else np.full(len(ref), len(joints) - 1),
+        rs,
+        fs[i],
+    )
+    if np.max(np.linalg.norm(moved - ref, axis=1)) > vox:
+        return base
+    d = cKDTree(clouds[i]).query(ref, k=1)[0]
+    return max(base, float(np.percentile(d, 75)))
+
+
+def _label_by_support(
+    clouds: list[NDArray[np.float64]],
+    fs: NDArray[np.float64],
+    joints: list[Joint],
+    ref: NDArray[np.float64],
+    rs: NDArray[np.float64],
+    others: list[int],
+    vox: float,
+    min_frames: int,
+    seeds: dict[int, NDArray[np.float64]] | None = None,
+    near: float | None = None,
+) -> NDArray[np.int64]:
+    """Label every reference point static (-1) or moved by joint k by how often each hypothesis
+    is seen in the other frames (see :func:`make_state_reference`). Returns labels, shape
+    (n_ref,)."""
+    n_ref = len(ref)
+    hyps = [k for k in range(len(joints)) if joints[k].type is not JointType.RIGID]
+    trees = {i: cKDTree(clouds[i]) for i in others}
+    near = 1.5 * vox if near is None else near
+    d_static = np.stack([trees[i].query(ref, k=1)[0] for i in others])  # (n_others, n_ref)
+    best_gain = np.full(n_ref, -np.inf)
+    best_hyp = np.full(n_ref, -1, dtype=np.int64)
+    best_moved = np.full(n_ref, np.inf)
+    # share of the informative frames that see the point in place / where its motion puts it
+    seen_in_place = np.ones(n_ref)
+    seen_moved = np.ones(n_ref)
+    informed = np.zeros(n_ref, dtype=bool)
+    for h in hyps:
+        d_h = np.empty_like(d_static)
+        info = np.zeros(d_static.shape, dtype=bool)
+        for fi, i in enumerate(others):
+            moved = pose_points(joints, ref, np.full(n_ref, h), rs, fs[i])
+            info[fi] = np.linalg.norm(moved - ref, axis=1) > 2.0 * vox
+            d_h[fi] = trees[i].query(moved, k=1)[0]
+        ok = info.sum(axis=0) >= min(min_frames, len(others))
+        if not ok.any():
+            continue
+        # medians over the frames in which the motion moves the point by more than 2 voxels:
+        # robust to the point being hidden in a minority of them
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns: not ``ok``
+            m_h = np.nanmedian(np.where(info, d_h, np.nan), axis=0)
+            m_s = np.nanmedian(np.where(info, d_static, np.nan), axis=0)
+        n_info = np.maximum(info.sum(axis=0), 1)
+        f_s = ((d_static <= near) & info).sum(axis=0) / n_info
+        f_h = ((d_h <= near) & info).sum(axis=0) / n_info
+        gain = np.where(ok, m_s - m_h, -np.inf)
+        better = gain > best_gain
+        best_gain[better], best_hyp[better], best_moved[better] = gain[better], h, m_h[better]
+        seen_in_place[better], seen_moved[better] = f_s[better], f_h[better]
+        informed |= ok
+    lab = np.full(n_ref, -1, dtype=np.int64)
+    # moving: seen where the motion puts it (median within 1.5 voxels), clearly nearer than
+    # where it was (by half a voxel)
+    moving = informed & (best_gain > 0.5 * vox) & (best_moved <= near)
+    lab[moving] = best_hyp[moving]
+    # neither seen in place nor seen moved in (nearly) any frame that would tell (moved behind an
+    # occluder, e.g. the arm holding it): joins a moving link it touches, grown from the link's
+    # seen points or from a known link point. A static point the arm hides in most frames is
+    # still seen in place in some.
+    unknown = informed & ~moving & (seen_in_place < 0.2) & (seen_moved < 0.2)
+    tree = cKDTree(ref)
+    # points known to be on a link (the grasped handle) start it when it was never seen moving
+    for k, p in (seeds or {}).items():
+        if len(p) == 0:
+            continue
+        on = unknown & (cKDTree(p).query(ref, k=1)[0] <= _SEED_VOX * vox)
+        lab[on], unknown[on] = k, False
+    if unknown.any() and np.any(lab >= 0):
+        for _ in range(100):
+            idx = np.flatnonzero(unknown)
+            if len(idx) == 0:
+                break
+            nb = tree.query_ball_point(ref[idx], r=_GROW_VOX * vox)
+            grown = False
+            for p, js in zip(idx, nb, strict=True):
+                ks = [lab[j] for j in js if lab[j] >= 0]
+                if ks:
+                    lab[p] = int(np.bincount(ks).argmax())
+                    unknown[p] = False
+                    grown = True
+            if not grown:
+                break
+    return lab
 
 
 def _accumulate_moving_links(
@@ -389,6 +556,7 @@ def _accumulate_moving_links(
     # link's joints
     back: dict[int, list[NDArray[np.float64]]] = {k: [] for k in links}
     frame_of: list[NDArray[np.int64]] = []
+    world_pts: list[NDArray[np.float64]] = []
     for i, c in enumerate(clouds):
         if not usable[i] or np.allclose(fs[i], rs):
             continue
@@ -399,18 +567,29 @@ def _accumulate_moving_links(
             continue
         for k in links:
             back[k].append(pose_points(joints, cand, np.full(len(cand), k), fs[i], rs))
+        world_pts.append(cand)
         frame_of.append(np.full(len(cand), i))
     if not frame_of:
         return ref, lab
     Fr = np.concatenate(frame_of)
+
+    def n_other_frames(P: NDArray) -> NDArray:
+        # other frames with a point within 1.5 voxels (among the 8 nearest)
+        d, j = cKDTree(P).query(P, k=min(8, len(P)), distance_upper_bound=1.5 * vox)
+        d, j = d.reshape(len(P), -1), j.reshape(len(P), -1)
+        fr = np.where(np.isfinite(d), Fr[np.minimum(j, len(Fr) - 1)], -1)
+        fr = np.where(fr == Fr[:, None], -1, fr)
+        fr.sort(axis=1)
+        return np.sum((fr >= 0) & np.diff(fr, axis=1, prepend=-1).astype(bool), axis=1)
+
+    # a point seen in place by more frames than moved with the link is static (a part the
+    # reference frame does not show, e.g. hidden there by the link itself)
+    n_static = n_other_frames(np.concatenate(world_pts))
     B, support = {}, {}
     for k in links:
         B[k] = np.concatenate(back[k])
-        # supported: a point of another frame lies within 1.5 voxels (among the 8 nearest)
-        d, j = cKDTree(B[k]).query(B[k], k=min(8, len(B[k])), distance_upper_bound=1.5 * vox)
-        d, j = d.reshape(len(B[k]), -1), j.reshape(len(B[k]), -1)
-        other = np.isfinite(d) & (Fr[np.minimum(j, len(Fr) - 1)] != Fr[:, None])
-        support[k] = other.any(axis=1)
+        n_move = n_other_frames(B[k])
+        support[k] = (n_move >= 1) & (n_move > n_static)
     known = {k: ref[lab == k] for k in links}
     free = np.ones(len(Fr), dtype=bool)  # not yet added to a link
     for _ in range(max_passes):

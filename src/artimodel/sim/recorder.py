@@ -1,5 +1,13 @@
 """Simulated recordings: depth frames at 30 Hz during kinesthetic demonstrations, demonstrations at
-1 kHz and the simulator's ground truth, written with :class:`artimodel.io.RecordingWriter`."""
+1 kHz and the simulator's ground truth, written with :class:`artimodel.io.RecordingWriter`.
+
+As a real recording would, the camera sees the object at rest before the arm reaches it: the first
+``rest_frames`` depth frames (default 1) are taken about a second before the first demonstration
+starts, with the object in the state that demonstration starts from and the arm parked clear of the
+camera's view of the object (:func:`clear_arm_pose`); the frames' ground-truth state and robot pose
+are recorded as for every frame. The other frames span the first demonstration's opening, with the
+arm holding the handle (it hides part of a small link such as a tap's lever in all of them).
+"""
 
 from __future__ import annotations
 
@@ -35,6 +43,8 @@ __all__ = [
     "DEFAULT_FRAMES",
     "DEFAULT_DEMOS",
     "DEFAULT_DEMO_S",
+    "DEFAULT_REST_FRAMES",
+    "clear_arm_pose",
 ]
 
 FRAME_RATE = 30.0
@@ -42,6 +52,12 @@ FORCE_RATE = 1000.0
 DEFAULT_FRAMES = 30
 DEFAULT_DEMOS = 3
 DEFAULT_DEMO_S = 7.0
+DEFAULT_REST_FRAMES = 1
+#: Rest frames are taken this long [s] (at least) before the first demonstration starts.
+REST_LEAD_S = 1.0
+#: Parking candidates: the arm's rest posture turned about its base joint by these angles [deg]
+#: away from the direction of the object (0: the rest posture itself, reaching towards it).
+PARK_YAWS_DEG = (90.0, -90.0, 135.0, -135.0, 0.0)
 NOISES = ("kinect", "none")
 
 
@@ -119,12 +135,10 @@ CAMERA_SCORE_FRACTIONS = (0.0, 0.5, 1.0)
 _SCORE_W, _SCORE_H = 320, 240
 
 
-def _visible_link_pixels(world: World, cam: KinectCamera, n_links: int) -> NDArray:
-    """Expected pixels of each moving link (labels 11 + k) that return depth, in a
-    low-resolution render, shape (n_links,): each pixel weighted by the probability that the
-    Kinect model keeps it at its incidence angle (a panel seen edge-on returns almost nothing).
-    """
-    from .camera import FAR, FOV_V_DEG, NEAR, _normals_cos
+def _score_render(world: World, cam: KinectCamera) -> tuple[NDArray, NDArray]:
+    """Low-resolution render (``_SCORE_W`` x ``_SCORE_H``) from ``cam`` for scoring views:
+    the z-buffer and the label mask (:func:`label_mask`), both shape (H, W)."""
+    from .camera import FAR, FOV_V_DEG, NEAR
 
     pb = world.pb
     T = cam.T_cam2world
@@ -140,14 +154,60 @@ def _visible_link_pixels(world: World, cam: KinectCamera, n_links: int) -> NDArr
         flags=pb.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX,
     )
     zbuf = np.asarray(buf, dtype=np.float64).reshape(_SCORE_H, _SCORE_W)
+    lab = label_mask(world, np.asarray(seg, dtype=np.int64).reshape(_SCORE_H, _SCORE_W))
+    return zbuf, lab
+
+
+def _visible_link_pixels(world: World, cam: KinectCamera, n_links: int) -> NDArray:
+    """Expected pixels of each moving link (labels 11 + k) that return depth, in a
+    low-resolution render, shape (n_links,): each pixel weighted by the probability that the
+    Kinect model keeps it at its incidence angle (a panel seen edge-on returns almost nothing).
+    """
+    from .camera import FAR, FOV_V_DEG, NEAR, _normals_cos
+
+    zbuf, lab = _score_render(world, cam)
     depth = FAR * NEAR / (FAR - (FAR - NEAR) * zbuf)
     depth[zbuf >= 1.0 - 1e-7] = 0.0
     f = (_SCORE_H / 2) / math.tan(math.radians(FOV_V_DEG) / 2)
     intr = Intrinsics(_SCORE_W, _SCORE_H, f, f, _SCORE_W / 2, _SCORE_H / 2 - 0.5, 1000.0)
     ang = np.degrees(np.arccos(np.clip(_normals_cos(depth, intr), 0.0, 1.0)))
     keep = 1.0 - np.clip((ang - 70.0) / 12.0, 0.0, 1.0)  # camera._grazing_drop
-    lab = label_mask(world, np.asarray(seg, dtype=np.int64).reshape(_SCORE_H, _SCORE_W))
     return np.array([float(keep[lab == 11 + k].sum()) for k in range(n_links)])
+
+
+def _object_pixels(world: World, cam: KinectCamera) -> int:
+    """Pixels of the object (base and every link) in a low-resolution render from ``cam``."""
+    return int(np.sum(_score_render(world, cam)[1] >= 10))
+
+
+def clear_arm_pose(world: World, cam: KinectCamera) -> NDArray[np.float64]:
+    """An arm posture out of the camera's view of the object (where the robot waits before it
+    reaches for the handle), shape (7,).
+
+    The arm's rest posture (``world.ARM_REST``) turned about the base joint away from the object
+    by each of ``PARK_YAWS_DEG``; the candidate under which the camera sees the most object pixels
+    (low-resolution render, object at its current state) wins, the first on a tie. Deterministic;
+    the arm is left where it was.
+    """
+    from .world import ARM_REST
+
+    saved = world.arm_state()[0]
+    lo, hi = world.swept_points().min(axis=0), world.swept_points().max(axis=0)
+    c = 0.5 * (lo + hi)
+    toward = math.atan2(float(c[1]), float(c[0]))  # base at the world origin
+    best_q, best_n = None, -1
+    try:
+        for yaw in PARK_YAWS_DEG:
+            q = ARM_REST.copy()
+            a = toward + math.radians(yaw)
+            q[0] = float(np.clip(math.atan2(math.sin(a), math.cos(a)), -2.9, 2.9))
+            world.set_arm(q)
+            n = _object_pixels(world, cam)
+            if n > best_n:
+                best_q, best_n = q, n
+    finally:
+        world.set_arm(saved)
+    return best_q
 
 
 def place_camera(world: World) -> KinectCamera:
@@ -303,12 +363,16 @@ def simulate_recording(
     joint: str | None = None,
     progress: Callable[[str, float], None] | None = None,
     demo_duration_s: float = DEFAULT_DEMO_S,
+    rest_frames: int = DEFAULT_REST_FRAMES,
 ) -> Path:
     """Simulate kinesthetic teaching of an object and write a recording directory.
 
-    Depth frames (``frames`` of them, 30 Hz grid) are taken during the opening of the first
-    demonstration, with the arm in view; then ``demos`` demonstrations (the first is the one seen
-    by the camera) are written at 1 kHz with the wrist sensor's force, and the ground truth.
+    Depth frames (``frames`` of them, 30 Hz grid): the first ``rest_frames`` show the object at
+    rest before the first demonstration (arm parked clear, :func:`clear_arm_pose`; times about
+    one second before the demonstration's clock starts, i.e. negative), the others are taken
+    during the opening of the first demonstration, with the arm in view; then ``demos``
+    demonstrations (the first is the one seen by the camera) are written at 1 kHz with the wrist
+    sensor's force, and the ground truth (every frame's state and arm pose).
 
     Parameters
     ----------
@@ -317,7 +381,7 @@ def simulate_recording(
     out : path
         Recording directory (written atomically; replaced if it exists).
     frames, demos : int
-        Number of depth frames and of demonstrations (>= 0).
+        Number of depth frames (rest frames included) and of demonstrations (>= 0).
     seed : int
         Same seed, same bytes.
     noise : {"kinect", "none"}
@@ -328,12 +392,19 @@ def simulate_recording(
     progress : callable (stage, fraction), optional
     demo_duration_s : float
         Mean duration of a demonstration [s] (varied by +-15 %).
+    rest_frames : int
+        Frames of the object at rest, arm clear, before the first demonstration (>= 0; at most
+        ``frames - 1``, so that at least one frame sees the object move; none when ``frames`` is
+        0 or 1).
 
     Returns
     -------
     path : Path
     """
     frames = _check_int(frames, "the number of frames", "--frames")
+    rest_frames = min(
+        _check_int(rest_frames, "the number of rest frames", "--rest-frames"), max(frames - 1, 0)
+    )
     demos = _check_int(demos, "the number of demonstrations", "--demos")
     noise = _check_noise(noise)
     if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)):
@@ -355,12 +426,15 @@ def simulate_recording(
             rng,
             progress,
             float(demo_duration_s),
+            rest_frames,
         )
     finally:
         world.close()
 
 
-def _simulate(world, out, frames, demos, seed, noise, initial_state, rng, progress, demo_s) -> Path:
+def _simulate(
+    world, out, frames, demos, seed, noise, initial_state, rng, progress, demo_s, n_rest=0
+) -> Path:
     spec = world.spec
     start = _initial_states(world, initial_state)
     lo, hi = world.state_limits()
@@ -373,8 +447,9 @@ def _simulate(world, out, frames, demos, seed, noise, initial_state, rng, progre
             lo, hi, start, rng, fractions, spec.phased, demo_s, _handle_half_length(world)
         )
         plans.append(plan)
+    n_open = frames - n_rest  # frames during the first demonstration's opening
     # the first demonstration is the one the camera records: long enough for the frames
-    need = (frames + 1) / FRAME_RATE
+    need = (n_open + 1) / FRAME_RATE
     if plans[0].opening_duration < need:
         plans[0].durations = plans[0].durations * (need / plans[0].opening_duration)
     robot_meta = {
@@ -408,8 +483,21 @@ def _simulate(world, out, frames, demos, seed, noise, initial_state, rng, progre
         q_arm = None
         for k, plan in enumerate(plans):
             world.set_object_state(plan.waypoints[0])
+            if k == 0 and n_rest:
+                # the object at rest before the arm reaches it: arm parked out of view, on the
+                # 30 Hz grid about REST_LEAD_S before the demonstration's clock starts
+                q_park = clear_arm_pose(world, cam)
+                world.set_arm(q_park)
+                lead = int(math.ceil(REST_LEAD_S * FRAME_RATE))
+                for r in range(n_rest):
+                    depth, seg = cam.render(world.pb)
+                    t_rest = (r - n_rest - lead + 1) / FRAME_RATE
+                    writer.add_frame(
+                        _noisy(depth, intr, noise, rng), t_rest, q_park, label_mask(world, seg)
+                    )
+                    frame_states.append(world.object_state()[0])
             q_arm = _grasp(world, plan.slide(0.0), q_arm)
-            schedule = _frame_schedule(plan, frames, world.dt) if k == 0 else _FrameSchedule({})
+            schedule = _frame_schedule(plan, n_open, world.dt) if k == 0 else _FrameSchedule({})
 
             def on_step(i: int, t: float, schedule=schedule) -> None:
                 f = schedule.steps.get(i)
