@@ -566,9 +566,23 @@ def main() -> None:
     repeats = 3 if args.quick else args.repeats
     anchor = _anchor(repeats)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    try:
+        from artimodel.vision.organised import get_kernels
+    except ImportError:  # (an older checkout, for a reference)
+        get_kernels = lambda: None  # noqa: E731
+    kern = get_kernels()
+    if kern is not None:
+        import numba
+
+        t_nb = time.process_time()
+        kern.first_samples(np.ones((4, 4), dtype=bool), 2, 2, 2)  # loads (or compiles) the cache
+        nb_info = f"numba {numba.__version__} kernels ({time.process_time() - t_nb:.2f} s to load)"
+    else:
+        nb_info = "numpy only (numba missing or ARTIMODEL_NO_NUMBA=1)"
     print(
         f"anchor: numpy sort of 1e6 floats = {1e3 * anchor:.1f} ms cpu; load average {load:.1f} "
-        f"on {os.cpu_count()} cores; BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}"
+        f"on {os.cpu_count()} cores; BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}; "
+        f"{nb_info}"
     )
     sizes = [5000] if args.quick else [5000, 20000, 50000]
     if args.agreement and args.reference:

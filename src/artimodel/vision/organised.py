@@ -46,10 +46,32 @@ grids, the back-projection in place, the candidate pixels found in row-major ord
 the object's points) and the plane patches' dilation by shifted ORs: samples 5.3 -> 4.0 ms,
 full resolution 9.6 -> 7.7 ms on the car_door frame (minimum CPU of 30 interleaved runs on a
 loaded machine), every array of every cached frame unchanged bit for bit.
+
+**numba** (optional, :mod:`artimodel.vision._numba_kernels`, used when importable unless
+``ARTIMODEL_NO_NUMBA=1`` or ``USE_NUMBA = False``): the samples (first pixel of every cell), the
+back-projection, the grid fragments (edges and union-find in one pass, in place of the edge
+arrays, a sparse matrix and scipy's connected components) and their border samples, the
+candidate pixels, their nearest samples and the output masks run as compiled loops doing the
+numpy code's floating-point operations in the same order (and, in
+:mod:`artimodel.vision.vector_field`, the grouping of the neighbour pairs and the interval
+counts of the cutting planes): every field of the ObjectCloud and of the skeleton of the 360
+cached frames of /tmp/eval_vision_sim is the same bit for bit with and without numba. Whole
+frame, depth PNG to topology (old and new code alternating in one process, 30 runs, loaded
+machine, ms CPU min / median): car_door 49.2 / 51.9 -> 41.3 / 44.7 (samples 3.5 -> 2.3,
+clusters 5.7 -> 2.7, full resolution 6.9 -> 4.4), phone_arm 43.9 / 47.4 -> 39.5 / 42.3.
+Compiling the kernels costs ~2.3 s once per machine (``cache=True``: later processes load
+them in ~0.3 s, numba's import included).
+
+Tried and not kept: giving the pixels deep inside the robot's samples their samples' decision
+instead of the per-pixel test. With a reach margin that keeps every decision (the object
+hypothesis needs the kept pixels within ``object_radius_m``) it saved no time on the 360
+cached frames (the test's cost is mostly per call and per link); on the band alone it saved ~20 %
+of the test but lost 264 true object pixels (up to 0.8 % of a grasped cabinet door).
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -65,6 +87,18 @@ from .robot_model import RobotPose
 
 __all__ = ["Z_REF_M", "sample_stride", "object_cloud_organised"]
 
+#: Whether the numba kernels (:mod:`artimodel.vision._numba_kernels`) are used when numba is
+#: importable (False: the numpy code; ``ARTIMODEL_NO_NUMBA=1`` does the same).
+USE_NUMBA = True
+
+#: The cell offsets of a pixel's nearest sample: the 4 samples around it, then the 12 around
+#: those (the numba kernel's order is the numpy code's).
+_NEAR_OFFSETS = np.array(
+    [(0, 0), (1, 0), (0, 1), (1, 1)]
+    + [(a, b) for a in (-1, 0, 1, 2) for b in (-1, 0, 1, 2) if not (0 <= a <= 1 and 0 <= b <= 1)],
+    dtype=np.int64,
+)
+
 #: Range [m] at which the sample stride spans half a voxel.
 Z_REF_M = 1.5
 
@@ -74,6 +108,23 @@ Z_REF_M = 1.5
 VOXELS_PER_FOOTPRINT = 3.0
 
 
+_KERNELS: dict = {}
+
+
+def get_kernels():
+    """The numba kernels (the module :mod:`artimodel.vision._numba_kernels`, imported on the
+    first call), or None when numba is missing or ``ARTIMODEL_NO_NUMBA=1`` is set."""
+    if os.environ.get("ARTIMODEL_NO_NUMBA", "") not in ("", "0"):
+        return None
+    if "k" not in _KERNELS:
+        try:
+            from . import _numba_kernels
+        except ImportError:
+            _numba_kernels = None
+        _KERNELS["k"] = _numba_kernels
+    return _KERNELS["k"]
+
+
 def sample_stride(voxel_m: float, intrinsics: Intrinsics) -> int:
     """Pixel stride of the samples: half a voxel at ``Z_REF_M``, at least 1."""
     f = 0.5 * (intrinsics.fx + intrinsics.fy)
@@ -81,7 +132,20 @@ def sample_stride(voxel_m: float, intrinsics: Intrinsics) -> int:
 
 
 def _back_project(rows, cols, z, intr: Intrinsics, T: NDArray) -> NDArray[np.float64]:
-    """World points of pixels (rows, cols) with depth z, shape (n, 3)."""
+    """World points of pixels (rows, cols) with depth z, shape (n, 3) (numba kernel when
+    available: the same operations)."""
+    kern = get_kernels() if USE_NUMBA else None
+    if kern is not None:
+        return kern.back_project(
+            np.asarray(rows, dtype=np.int64),
+            np.asarray(cols, dtype=np.int64),
+            np.ascontiguousarray(z, dtype=np.float64),
+            float(intr.fx),
+            float(intr.fy),
+            float(intr.cx),
+            float(intr.cy),
+            np.ascontiguousarray(T, dtype=np.float64),
+        )
     x = (cols - intr.cx) * (z / intr.fx)
     y = (rows - intr.cy) * (z / intr.fy)
     n = len(z)
@@ -96,6 +160,35 @@ def _back_project(rows, cols, z, intr: Intrinsics, T: NDArray) -> NDArray[np.flo
         acc += T[k, 3]
         out[:, k] = acc
     return out
+
+
+def _first_samples(valid, s, Hc, Wc):
+    """The samples (numpy): per cell of s x s pixels its first pixel with depth (raster order).
+
+    Returns
+    -------
+    cell, rc, cc, sr, sc, nb : ndarray, shape (n_samples,) each
+        Flat index (increasing), row and column of the cells holding a sample, the sample's
+        pixel row and column, the cell's number of pixels with depth.
+    """
+    H, W = valid.shape
+    vpad = valid
+    if (Hc * s, Wc * s) != (H, W):
+        vpad = np.zeros((Hc * s, Wc * s), dtype=bool)
+        vpad[:H, :W] = valid
+    vc = np.zeros((Hc, Wc), dtype=bool)
+    first = np.zeros((Hc, Wc), dtype=np.int8 if s * s <= 127 else np.int64)
+    nb = np.zeros((Hc, Wc), dtype=np.int8 if s * s <= 127 else np.int64)
+    for k in range(s * s - 1, -1, -1):  # the last assignment is the first pixel with depth
+        v = vpad[k // s :: s, k % s :: s]
+        np.copyto(first, k, where=v)  # (boolean-mask assignment is ~5x slower)
+        vc |= v
+        nb += v
+    # flat (row-major) indices and np.take: 2-D fancy indexing costs ~2x more
+    cell = np.flatnonzero(vc)  # the cells with a sample, in the order of np.nonzero
+    rc, cc = np.divmod(cell, Wc)
+    orow, ocol = np.divmod(np.take(first.reshape(-1), cell).astype(np.int64), s)
+    return cell, rc, cc, rc * s + orow, cc * s + ocol, np.take(nb.reshape(-1), cell)
 
 
 def _robot_candidates(
@@ -141,6 +234,7 @@ def _grid_clusters(
     tol: float,
     between=None,
     border_tol: float | None = None,
+    kernel_args: tuple | None = None,
 ) -> NDArray[np.int64]:
     """Euclidean clusters of samples on the image grid, shape (n,) labels.
 
@@ -153,6 +247,11 @@ def _grid_clusters(
     (default ``tol``; a KD-tree of the border samples
     only): the Kinect drops pixels at depth edges, so surfaces that touch in 3-D (a drawer's
     front and its side) can be a few pixels apart in the image.
+
+    ``kernel_args``: ``between``'s inputs (``msr, msc, half, H, W, depth_flat, valid_flat,
+    intrinsics, T``), for the numba kernel of the fragments
+    (:mod:`artimodel.vision._numba_kernels`, the same labels), used when numba is importable
+    (and ``ARTIMODEL_NO_NUMBA`` unset) and ``between`` is None or these are given.
     """
     n = len(r)
     if n == 0:
@@ -166,6 +265,31 @@ def _grid_clusters(
     img[base] = np.arange(n)
     tol2 = tol * tol
     nbs = {}
+    kern = get_kernels() if USE_NUMBA else None
+    if kern is not None and (between is None or kernel_args is not None):
+        if between is None:
+            e_i, e_f = np.zeros(1, dtype=np.int64), np.zeros(1)
+            args = (e_i, e_i, 0, 1, 1, e_f, np.zeros(1, dtype=bool), 1.0, 1.0, 0.0, 0.0, np.eye(4))
+        else:
+            msr, msc, half, Hf, Wf, dflat, vflat, intr, T = kernel_args
+            args = (msr, msc, half, Hf, Wf, dflat, vflat, float(intr.fx), float(intr.fy))
+            args += (float(intr.cx), float(intr.cy), np.ascontiguousarray(T, dtype=np.float64))
+        frag, n_frag = kern.grid_fragments(
+            img, base, W2, np.ascontiguousarray(pts), tol2, between is not None, *args
+        )
+    else:
+        frag, n_frag = _grid_fragments_numpy(img, base, W2, pts, tol2, between, nbs)
+    if n_frag == 1:
+        return frag.astype(np.int64)
+    return _join_fragments(
+        img, base, W2, pts, frag, n_frag, nbs, tol if border_tol is None else border_tol
+    )
+
+
+def _grid_fragments_numpy(img, base, W2, pts, tol2, between, nbs):
+    """The fragments of :func:`_grid_clusters` (numpy), (labels, count); ``nbs`` receives
+    the neighbour indices of the 4 forward offsets."""
+    n = len(base)
     ea, eb = [], []
     for dr, dc in ((0, 1), (1, -1), (1, 0), (1, 1)):
         nb = np.take(img, base + (dr * W2 + dc))
@@ -190,17 +314,25 @@ def _grid_clusters(
     ea, eb = np.concatenate(ea), np.concatenate(eb)
     g = csr_matrix((np.ones(len(ea), dtype=np.int8), (ea, eb)), shape=(n, n))
     n_frag, frag = connected_components(g, directed=False)
-    if n_frag == 1:
-        return frag.astype(np.int64)
-    border = np.zeros(n, dtype=bool)
-    for dr, dc in ((0, 1), (1, -1), (1, 0), (1, 1), (0, -1), (-1, 1), (-1, 0), (-1, -1)):
-        nb = nbs.get((dr, dc))
-        if nb is None:
-            nb = np.take(img, base + (dr * W2 + dc))
-        ok = nb >= 0
-        border |= ~ok | (np.take(frag, np.where(ok, nb, 0)) != frag)
-    bi = np.flatnonzero(border)
-    border_tol = tol if border_tol is None else border_tol
+    return frag, n_frag
+
+
+def _join_fragments(img, base, W2, pts, frag, n_frag, nbs, border_tol):
+    """The clusters of :func:`_grid_clusters`: fragments joined through their border samples
+    closer than ``border_tol``, shape (n,) labels."""
+    n = len(base)
+    kern = get_kernels() if USE_NUMBA else None
+    if kern is not None:
+        bi = kern.fragment_border(img, base, W2, np.ascontiguousarray(frag, dtype=np.int64))
+    else:
+        border = np.zeros(n, dtype=bool)
+        for dr, dc in ((0, 1), (1, -1), (1, 0), (1, 1), (0, -1), (-1, 1), (-1, 0), (-1, -1)):
+            nb = nbs.get((dr, dc))
+            if nb is None:
+                nb = np.take(img, base + (dr * W2 + dc))
+            ok = nb >= 0
+            border |= ~ok | (np.take(frag, np.where(ok, nb, 0)) != frag)
+        bi = np.flatnonzero(border)
     tree = cKDTree(np.take(pts, bi, axis=0), balanced_tree=False, compact_nodes=False)
     pairs = tree.query_pairs(border_tol, output_type="ndarray")
     fa, fb = frag[bi[pairs[:, 0]]], frag[bi[pairs[:, 1]]]
@@ -306,32 +438,19 @@ def object_cloud_organised(
     # the sample of a cell (s x s pixels) is its first pixel with depth (raster order), so that
     # sparse returns (a noisy or grazing surface) keep their samples as they keep their voxels
     Hc, Wc = -(-H // s), -(-W // s)
-    vpad = valid
-    if (Hc * s, Wc * s) != (H, W):
-        vpad = np.zeros((Hc * s, Wc * s), dtype=bool)
-        vpad[:H, :W] = valid
-    vc = np.zeros((Hc, Wc), dtype=bool)
-    first = np.zeros((Hc, Wc), dtype=np.int8 if s * s <= 127 else np.int64)
-    nb = np.zeros((Hc, Wc), dtype=np.int8 if s * s <= 127 else np.int64)
-    for k in range(s * s - 1, -1, -1):  # the last assignment is the first pixel with depth
-        v = vpad[k // s :: s, k % s :: s]
-        np.copyto(first, k, where=v)  # (boolean-mask assignment is ~5x slower)
-        vc |= v
-        nb += v
-    # flat (row-major) indices and np.take: 2-D fancy indexing costs ~2x more
-    cell = np.flatnonzero(vc)  # the cells with a sample, in the order of np.nonzero
-    rc, cc = np.divmod(cell, Wc)
-    orow, ocol = np.divmod(np.take(first.reshape(-1), cell).astype(np.int64), s)
-    sr, sc = rc * s + orow, cc * s + ocol
+    kern = get_kernels() if USE_NUMBA else None
+    if kern is not None:
+        cell, sr, sc, nb_s = kern.first_samples(valid, s, Hc, Wc)
+        rc, cc = np.divmod(cell, Wc)
+    else:
+        cell, rc, cc, sr, sc, nb_s = _first_samples(valid, s, Hc, Wc)
     depth_flat, valid_flat = depth.reshape(-1), valid.reshape(-1)
     z = np.take(depth_flat, sr * W + sc)
     P = _back_project(sr, sc, z, intr, T)
     n_s = len(P)
     f = 0.5 * (intr.fx + intr.fy)
     # voxels a sample stands for: its pixels' footprint, at most one voxel per pixel
-    w = np.take(nb.reshape(-1), cell) * np.minimum(
-        1.0, VOXELS_PER_FOOTPRINT * (z / (f * params.voxel_m)) ** 2
-    )
+    w = nb_s * np.minimum(1.0, VOXELS_PER_FOOTPRINT * (z / (f * params.voxel_m)) ** 2)
     idx_img = np.full((Hc, Wc), -1, dtype=np.int64)
     idx_img.reshape(-1)[cell] = np.arange(n_s)
     t1 = time.process_time()
@@ -339,9 +458,10 @@ def object_cloud_organised(
     # --- self-filter on the samples ----------------------------------------------------------
     robot_s = np.zeros(n_s, dtype=bool)
     if robot is not None:
-        zc = np.zeros((Hc, Wc))
-        zc[rc, cc] = z
-        cand = np.flatnonzero(_robot_candidates(robot, T, intr, zc, s)[rc, cc])
+        zc = np.zeros(Hc * Wc)
+        zc[cell] = z
+        zc = zc.reshape(Hc, Wc)
+        cand = np.flatnonzero(np.take(_robot_candidates(robot, T, intr, zc, s).reshape(-1), cell))
         robot_s[cand] = _robot_samples(cand, rc, cc, P, (Hc, Wc), robot, params.robot, vp)
     t2 = time.process_time()
     timings["robot_filter"] = t2 - t1
@@ -444,6 +564,7 @@ def object_cloud_organised(
         params.cluster_tolerance_m,
         between if s > 1 else None,
         params.cluster_tolerance_m + 0.5 * params.voxel_m,
+        (msr, msc, half, H, W, depth_flat, valid_flat, intr, T) if s > 1 else None,
     )
     is_obj = np.take(alive, members)
     obj_m = np.flatnonzero(is_obj)
@@ -483,77 +604,103 @@ def object_cloud_organised(
     full[:-1, :-1] = keep_img[:-1, :-1] & keep_img[1:, :-1] & keep_img[:-1, 1:] & keep_img[1:, 1:]
     # the candidates' valid pixels in row-major order (so the object's points come out in the
     # order of input_mask without a sort): the candidate cells blown up to pixels
-    cand_pix = np.repeat(np.repeat(cand_cells, s, axis=0), s, axis=1)[:H, :W]
-    cand_pix &= valid
-    pix = np.flatnonzero(cand_pix)  # flat pixel index, increasing
+    if kern is not None:
+        pix = kern.candidate_pixels(cand_cells, valid, s)
+    else:
+        cand_pix = np.repeat(np.repeat(cand_cells, s, axis=0), s, axis=1)[:H, :W]
+        cand_pix &= valid
+        pix = np.flatnonzero(cand_pix)  # flat pixel index, increasing
     pr, pc = np.divmod(pix, W)
     i0, j0 = pr // s, pc // s
     PP = _back_project(pr, pc, np.take(depth_flat, pix), intr, T)
     t5 = time.process_time()
     timings["full.candidates"] = t5 - t4
     idx_flat = idx_img.reshape(-1)
-    # interior (all 4 samples kept): kept when within cluster_tolerance_m of its first sample
-    obj_pix = np.zeros(len(pr), dtype=bool)
-    inner = np.flatnonzero(np.take(full.reshape(-1), i0 * Wc + j0))
-    dd = np.take(PP, inner, axis=0) - np.take(
-        P, np.take(idx_flat, np.take(i0, inner) * Wc + np.take(j0, inner)), axis=0
-    )
-    near = np.einsum("ij,ij->i", dd, dd) <= tol2
-    obj_pix[inner[near]] = True
-    # the others: the nearest (3-D) of the 4 samples around, else of the 12 around those,
-    # decides (the pixel's voxel), when within cluster_tolerance_m
-    rest = np.flatnonzero(~obj_pix)
-    best_d2 = np.full(len(pr), np.inf)
-    best_k = np.full(len(pr), -1, dtype=np.int64)
+    if kern is not None:
+        obj_pix = kern.nearest_sample_pixels(
+            PP, i0, j0, full.reshape(-1), idx_flat, P, keep_s, tol2, Hc, Wc, _NEAR_OFFSETS
+        )
+    else:
+        # interior (all 4 samples kept): kept when within cluster_tolerance_m of its first sample
+        obj_pix = np.zeros(len(pr), dtype=bool)
+        inner = np.flatnonzero(np.take(full.reshape(-1), i0 * Wc + j0))
+        dd = np.take(PP, inner, axis=0) - np.take(
+            P, np.take(idx_flat, np.take(i0, inner) * Wc + np.take(j0, inner)), axis=0
+        )
+        near = np.einsum("ij,ij->i", dd, dd) <= tol2
+        obj_pix[inner[near]] = True
+        # the others: the nearest (3-D) of the 4 samples around, else of the 12 around those,
+        # decides (the pixel's voxel), when within cluster_tolerance_m
+        rest = np.flatnonzero(~obj_pix)
+        best_d2 = np.full(len(pr), np.inf)
+        best_k = np.full(len(pr), -1, dtype=np.int64)
 
-    def nearest(sel, offsets):
-        Ps = np.take(PP, sel, axis=0)
-        i0s, j0s = np.take(i0, sel), np.take(j0, sel)
-        bd, bk = np.take(best_d2, sel), np.take(best_k, sel)
-        for di, dj in offsets:
-            ii = np.clip(i0s + di, 0, Hc - 1)
-            jj = np.clip(j0s + dj, 0, Wc - 1)
-            k = np.take(idx_flat, ii * Wc + jj)
-            okk = k >= 0
-            dd = Ps - np.take(P, np.where(okk, k, 0), axis=0)
-            d2 = np.where(okk, np.einsum("ij,ij->i", dd, dd), np.inf)
-            better = d2 < bd
-            bd = np.where(better, d2, bd)
-            bk = np.where(better, k, bk)
-        best_d2[sel] = bd
-        best_k[sel] = bk
+        def nearest(sel, offsets):
+            Ps = np.take(PP, sel, axis=0)
+            i0s, j0s = np.take(i0, sel), np.take(j0, sel)
+            bd, bk = np.take(best_d2, sel), np.take(best_k, sel)
+            for di, dj in offsets:
+                ii = np.clip(i0s + di, 0, Hc - 1)
+                jj = np.clip(j0s + dj, 0, Wc - 1)
+                k = np.take(idx_flat, ii * Wc + jj)
+                okk = k >= 0
+                dd = Ps - np.take(P, np.where(okk, k, 0), axis=0)
+                d2 = np.where(okk, np.einsum("ij,ij->i", dd, dd), np.inf)
+                better = d2 < bd
+                bd = np.where(better, d2, bd)
+                bk = np.where(better, k, bk)
+            best_d2[sel] = bd
+            best_k[sel] = bk
 
-    nearest(rest, [(0, 0), (1, 0), (0, 1), (1, 1)])
-    far = rest[np.take(best_d2, rest) > tol2]
-    if len(far):
-        ring = [(di, dj) for di in (-1, 0, 1, 2) for dj in (-1, 0, 1, 2)]
-        nearest(far, [o for o in ring if not (0 <= o[0] <= 1 and 0 <= o[1] <= 1)])
-    bk_rest = np.take(best_k, rest)
-    got_i = np.flatnonzero((bk_rest >= 0) & (np.take(best_d2, rest) <= tol2))
-    got = np.take(rest, got_i)
-    obj_pix[got[np.take(keep_s, np.take(bk_rest, got_i))]] = True
+        nearest(rest, [(0, 0), (1, 0), (0, 1), (1, 1)])
+        far = rest[np.take(best_d2, rest) > tol2]
+        if len(far):
+            ring = [(di, dj) for di in (-1, 0, 1, 2) for dj in (-1, 0, 1, 2)]
+            nearest(far, [o for o in ring if not (0 <= o[0] <= 1 and 0 <= o[1] <= 1)])
+        bk_rest = np.take(best_k, rest)
+        got_i = np.flatnonzero((bk_rest >= 0) & (np.take(best_d2, rest) <= tol2))
+        got = np.take(rest, got_i)
+        obj_pix[got[np.take(keep_s, np.take(bk_rest, got_i))]] = True
     t6 = time.process_time()
     timings["full.nearest"] = t6 - t5
     # the self-filter per pixel near the robot's samples
     robot_img = np.zeros(Hc * Wc, dtype=bool)
     robot_img[cell] = robot_s
     robot_img = robot_img.reshape(Hc, Wc)
-    robot_full = np.repeat(np.repeat(robot_img, s, axis=0), s, axis=1)[:H, :W]
+    test = rob_pix = None
     if robot is not None and robot_s.any():
         near_rob = _shift_or(_dilate(robot_img))
-        test = np.flatnonzero(near_rob[i0, j0])
+        test = np.flatnonzero(np.take(near_rob.reshape(-1), i0 * Wc + j0))
         rob_pix = np.zeros(len(pr), dtype=bool)
         if len(test):
             rob_pix[test] = robot_point_mask(np.take(PP, test, axis=0), robot, params.robot, vp)
-            robot_full[pr[test], pc[test]] = rob_pix[test]
         obj_pix &= ~rob_pix
     timings["full.robot"] = time.process_time() - t6
-    obj_full = np.zeros(H * W, dtype=bool)
+    # the masks over the valid pixels: the object's pixels; the robot's, the decision of the
+    # pixel where tested, else of its cell's sample
     obj_sel = np.flatnonzero(obj_pix)
-    obj_pixels = np.take(pix, obj_sel)
-    obj_full[obj_pixels] = True
-    input_mask = np.compress(valid_flat, obj_full)
-    robot_mask = np.compress(valid_flat, robot_full.reshape(-1))
+    if kern is not None:
+        tested = np.zeros(len(pix), dtype=bool)
+        if test is not None:
+            tested[test] = True
+        input_mask, robot_mask = kern.output_masks(
+            valid,
+            pix,
+            obj_pix,
+            tested,
+            tested if rob_pix is None else rob_pix,
+            robot_img,
+            s,
+            int(np.count_nonzero(valid_flat)),
+        )
+    else:
+        robot_full = np.repeat(np.repeat(robot_img, s, axis=0), s, axis=1)[:H, :W]
+        if test is not None and len(test):
+            robot_full[np.take(pr, test), np.take(pc, test)] = np.take(rob_pix, test)
+        obj_full = np.zeros(H * W, dtype=bool)
+        obj_full[np.take(pix, obj_sel)] = True
+        input_mask = np.compress(valid_flat, obj_full)
+        robot_mask = np.compress(valid_flat, robot_full.reshape(-1))
     # full resolution: in row-major order, as input_mask (pix increases)
     obj_points = np.take(PP, obj_sel, axis=0) if params.full_resolution else P[keep_s & ~robot_s]
     timings["full_resolution"] = time.process_time() - t4

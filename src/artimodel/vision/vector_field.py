@@ -612,6 +612,20 @@ class Neighbours:
         if seed_tree is None:
             seed_tree = tree if same else cKDTree(seeds)
         rec = seed_tree.sparse_distance_matrix(tree, radius, output_type="ndarray")
+        from . import organised as _org  # (the numba kernels, when importable)
+
+        kern = _org.get_kernels() if _org.USE_NUMBA else None
+        if kern is not None:
+            rows, cols, dist, counts, offsets = kern.group_pairs(
+                np.ascontiguousarray(rec["i"], dtype=np.int64),
+                np.ascontiguousarray(rec["j"], dtype=np.int64),
+                np.ascontiguousarray(rec["v"], dtype=np.float64),
+                n,
+                k,
+                np.ascontiguousarray(points, dtype=np.float64),
+                np.ascontiguousarray(seeds, dtype=np.float64),
+            )
+            return cls(rows, cols, dist, offsets, counts, float(radius), tree, seeds)
         # group by seed: a stable radix sort on 16-bit keys (linear time)
         # (np.take: fancy indexing of records or rows is ~5x slower here)
         rows = np.ascontiguousarray(rec["i"], dtype=np.intp)
@@ -761,6 +775,13 @@ def _interval_counts(a, b, rows, n: int, d_c: float, n_bins: int) -> NDArray[np.
     # (b + 0.5) step lies in [centre - half, centre + half]
     lo = np.ceil((centre - half) / step - 0.5).astype(np.int64)
     hi = np.floor((centre + half) / step - 0.5).astype(np.int64)
+    from . import organised as _org  # (the numba kernels, when importable)
+
+    kern = _org.get_kernels() if _org.USE_NUMBA else None
+    if kern is not None:
+        return kern.interval_counts(
+            rows_p.astype(np.int64), lo, hi, np.compress(full, rows).astype(np.int64), n, T
+        )
     ok = hi >= lo
     rows_ok = np.compress(ok, rows_p)
     lo, hi = np.compress(ok, lo), np.compress(ok, hi)

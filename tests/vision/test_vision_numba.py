@@ -1,0 +1,265 @@
+"""The numba kernels of the organised path give the numpy path's results bit for bit, and the
+helpers of the full-resolution robot shortcut (off by default) do what they say."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import artimodel.vision.organised as org
+from artimodel.types import Intrinsics
+
+numba_kernels = org.get_kernels()
+needs_numba = pytest.mark.skipif(
+    numba_kernels is None, reason="numba not importable or ARTIMODEL_NO_NUMBA=1"
+)
+
+
+def _grid_case(seed: int, s: int = 2):
+    """A noisy depth image with depth steps and holes, its samples (stride s) and the inputs of
+    _grid_clusters as object_cloud_organised builds them."""
+    rng = np.random.default_rng(seed)
+    H, W = 60, 80
+    intr = Intrinsics(width=W, height=H, fx=70.0, fy=70.0, cx=40.0, cy=30.0, depth_scale=1000.0)
+    depth = 1.5 + 0.002 * rng.standard_normal((H, W))
+    depth[:, 40:] += 0.3  # a depth step: two fragments
+    depth[20:30, 10:25] -= rng.uniform(0.005, 0.04)  # a small step the between-pixel may bridge
+    valid = rng.random((H, W)) > 0.15
+    valid[:, 55:58] = False  # a gap of missing pixels
+    T = np.eye(4)
+    T[:3, :3] = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])
+    T[:3, 3] = (0.1, -0.2, 1.2)
+    Hc, Wc = -(-H // s), -(-W // s)
+    rows, cols = np.nonzero(valid[::s, ::s])
+    sr, sc = rows * s, cols * s
+    z = depth[sr, sc]
+    P = org._back_project(sr, sc, z, intr, T)
+    half = max(1, s // 2)
+    depth_flat, valid_flat = depth.reshape(-1), valid.reshape(-1)
+
+    def between(dr, dcol, i):
+        r = np.minimum(np.take(sr, i) + dr * half, H - 1)
+        c = np.clip(np.take(sc, i) + dcol * half, 0, W - 1)
+        fl = r * W + c
+        zz = np.where(np.take(valid_flat, fl), np.take(depth_flat, fl), np.nan)
+        return org._back_project(r, c, zz, intr, T)
+
+    kargs = (sr, sc, half, H, W, depth_flat, valid_flat, intr, T)
+    return rows, cols, P, (Hc, Wc), between, kargs
+
+
+@needs_numba
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("tol", [0.006, 0.012, 0.03])
+def test_grid_clusters_numba_equals_numpy(monkeypatch, seed, tol):
+    rows, cols, P, shape, between, kargs = _grid_case(seed)
+    monkeypatch.setattr(org, "USE_NUMBA", False)
+    ref = org._grid_clusters(rows, cols, P, shape, tol, between, tol + 0.005)
+    ref_nb = org._grid_clusters(rows, cols, P, shape, tol, None, tol + 0.005)
+    monkeypatch.setattr(org, "USE_NUMBA", True)
+    got = org._grid_clusters(rows, cols, P, shape, tol, between, tol + 0.005, kargs)
+    got_nb = org._grid_clusters(rows, cols, P, shape, tol, None, tol + 0.005)
+    assert got.dtype == ref.dtype == np.int64
+    np.testing.assert_array_equal(got, ref)
+    np.testing.assert_array_equal(got_nb, ref_nb)
+    assert ref.max() >= 1  # the depth step splits the samples: a non-trivial case
+
+
+@needs_numba
+@pytest.mark.parametrize("seed", [0, 1])
+def test_fragment_labels_follow_first_sample(seed):
+    """The kernel labels components in the order of their first sample, as scipy does."""
+    rows, cols, P, shape, between, kargs = _grid_case(seed)
+    Hc, Wc = shape
+    W2 = Wc + 2
+    img = np.full((Hc + 2) * W2, -1, dtype=np.int64)
+    base = (rows + 1) * W2 + (cols + 1)
+    img[base] = np.arange(len(rows))
+    tol2 = 0.004**2
+    ref, n_ref = org._grid_fragments_numpy(img, base, W2, P, tol2, None, {})
+    e_i, e_f = np.zeros(1, dtype=np.int64), np.zeros(1)
+    got, n_got = numba_kernels.grid_fragments(
+        img,
+        base,
+        W2,
+        P,
+        tol2,
+        False,
+        e_i,
+        e_i,
+        0,
+        1,
+        1,
+        e_f,
+        np.zeros(1, bool),
+        1.0,
+        1.0,
+        0.0,
+        0.0,
+        np.eye(4),
+    )
+    assert n_got == n_ref > 5
+    np.testing.assert_array_equal(got, ref)
+
+
+def test_no_numba_env_falls_back(monkeypatch):
+    monkeypatch.setenv("ARTIMODEL_NO_NUMBA", "1")
+    assert org.get_kernels() is None
+    rows, cols, P, shape, between, kargs = _grid_case(0)
+    lab = org._grid_clusters(rows, cols, P, shape, 0.012, between, 0.017, kargs)
+    monkeypatch.setattr(org, "USE_NUMBA", False)
+    np.testing.assert_array_equal(
+        lab, org._grid_clusters(rows, cols, P, shape, 0.012, between, 0.017)
+    )
+
+
+def _fields(c):
+    return [
+        c.points,
+        c.input_mask,
+        c.robot_mask,
+        c.cluster_sizes,
+        c.n_input,
+        c.n_voxels,
+        c.n_robot_removed,
+        None if c.base_normal is None else c.base_normal.tolist(),
+        [
+            (p.normal.tolist(), p.offset, p.n_inliers, p.extent_m, p.removed, p.reason)
+            for p in c.planes
+        ],
+    ]
+
+
+def _assert_same_cloud(a, b):
+    for x, y in zip(_fields(a), _fields(b), strict=True):
+        if isinstance(x, np.ndarray):
+            np.testing.assert_array_equal(x, y)
+        else:
+            assert x == y
+
+
+@needs_numba
+@pytest.mark.parametrize("size", [(640, 480), (639, 479)])
+def test_object_cloud_numba_equals_numpy(monkeypatch, size):
+    """Every field of the organised path's ObjectCloud is the same with and without numba
+    (samples, back-projection, fragments, candidate pixels, nearest samples)."""
+    from artimodel.vision import object_cloud_from_depth
+    from artimodel.vision import synthetic as sy
+
+    k = sy.kinect_intrinsics()
+    intr = Intrinsics(size[0], size[1], k.fx, k.fy, k.cx, k.cy)
+    cam = sy.look_at([0.0, -1.2, 1.3], [0.0, 0.0, 0.45])
+    bg = sy.floor_and_wall(floor_z=0.0, wall_y=1.0, half=2.0, spacing=0.006)
+    _, depth = sy.synthetic_cloud(
+        sy.l_shape(elbow=(0.0, 0.0, 0.6)), cam, intr, np.random.default_rng(3), background=bg
+    )
+    monkeypatch.setattr(org, "USE_NUMBA", False)
+    ref = object_cloud_from_depth(depth, intr, cam, method="image")
+    monkeypatch.setattr(org, "USE_NUMBA", True)
+    got = object_cloud_from_depth(depth, intr, cam, method="image")
+    assert len(ref.points) > 1000
+    _assert_same_cloud(ref, got)
+
+
+@needs_numba
+@pytest.mark.parametrize("s", [1, 2, 3])
+def test_sample_and_pixel_kernels_equal_numpy(monkeypatch, s):
+    rng = np.random.default_rng(s)
+    H, W = 47, 61
+    valid = rng.random((H, W)) > 0.4
+    valid[10:20, 5:30] = False
+    Hc, Wc = -(-H // s), -(-W // s)
+    cell, rc, cc, sr, sc, nb = org._first_samples(valid, s, Hc, Wc)
+    got = numba_kernels.first_samples(valid, s, Hc, Wc)
+    for x, y in zip((cell, sr, sc, nb), got, strict=True):
+        np.testing.assert_array_equal(x, y)
+    cand_cells = rng.random((Hc, Wc)) > 0.5
+    want = np.flatnonzero(np.repeat(np.repeat(cand_cells, s, 0), s, 1)[:H, :W] & valid)
+    np.testing.assert_array_equal(numba_kernels.candidate_pixels(cand_cells, valid, s), want)
+    intr = Intrinsics(W, H, 55.5, 54.3, 30.2, 22.9)
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.36, 0.48, -0.8], [-0.8, 0.6, 0.0], [0.48, 0.64, 0.6]])
+    T[:3, 3] = (0.3, -1.1, 0.7)
+    z = rng.uniform(0.5, 4.0, len(sr))
+    monkeypatch.setattr(org, "USE_NUMBA", False)
+    ref = org._back_project(sr, sc, z, intr, T)
+    monkeypatch.setattr(org, "USE_NUMBA", True)
+    np.testing.assert_array_equal(org._back_project(sr, sc, z, intr, T), ref)
+
+
+@pytest.fixture(scope="module")
+def arm_frame():
+    """phone_arm at the grasp onset, the arm in view (simulated Kinect frame)."""
+    try:
+        from artimodel.sim import render_frame
+
+        depth, intr, T, mask, q = render_frame("phone_arm", [0.0, 0.0], seed=1)
+    except Exception as exc:  # the simulator is someone else's module: skip, do not fail here
+        pytest.skip(f"simulator could not render phone_arm: {type(exc).__name__}: {exc}")
+    from artimodel.geometry import points_from_depth
+    from artimodel.vision import RobotPose
+
+    robot = RobotPose.from_meta({"urdf": "kuka_iiwa/model.urdf"}, q)
+    _, pix = points_from_depth(depth, intr, T)
+    return depth, intr, T, robot, mask[pix[:, 0], pix[:, 1]]
+
+
+@needs_numba
+def test_object_cloud_with_the_arm_numba_equals_numpy(monkeypatch, arm_frame):
+    from artimodel.vision import extract_skeleton, object_cloud_from_depth
+
+    depth, intr, T, robot, labels = arm_frame
+    monkeypatch.setattr(org, "USE_NUMBA", False)
+    ref = object_cloud_from_depth(depth, intr, T, robot=robot)
+    sk_ref = extract_skeleton(ref.points, base_normal=ref.base_normal, view_point=T[:3, 3])
+    monkeypatch.setattr(org, "USE_NUMBA", True)
+    got = object_cloud_from_depth(depth, intr, T, robot=robot)
+    sk = extract_skeleton(got.points, base_normal=got.base_normal, view_point=T[:3, 3])
+    assert got.robot_mask.sum() > 1000 and got.input_mask.sum() > 500
+    _assert_same_cloud(ref, got)
+    np.testing.assert_array_equal(sk.skeleton.nodes, sk_ref.skeleton.nodes)
+    np.testing.assert_array_equal(sk.field.smoothed, sk_ref.field.smoothed)
+    np.testing.assert_array_equal(sk.labels, sk_ref.labels)
+
+
+@needs_numba
+@pytest.mark.parametrize(("n", "k"), [(1500, 24), (1500, 400), (300, 8)])
+def test_neighbours_query_numba_equals_numpy(monkeypatch, n, k):
+    from scipy.spatial import cKDTree
+
+    from artimodel.vision.vector_field import Neighbours
+
+    rng = np.random.default_rng(n + k)
+    P = rng.normal(size=(n, 3)) * (0.1, 0.02, 0.01)
+    tree = cKDTree(P)
+    got = {}
+    for flag in (False, True):
+        monkeypatch.setattr(org, "USE_NUMBA", flag)
+        got[flag] = (
+            Neighbours.query(tree, P, 0.02, k),
+            Neighbours.query(tree, P, 0.02, k, seeds=P[::4] + 0.001),
+        )
+    for a, b in zip(got[False], got[True], strict=True):
+        for f in ("rows", "cols", "dist", "offsets", "counts"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    assert got[True][0].counts.max() <= k
+    assert got[True][0].counts.max() == k or k > 300  # the cut to k was exercised
+
+
+@needs_numba
+@pytest.mark.parametrize("n_bins", [16, 45])
+def test_interval_counts_numba_equals_numpy(monkeypatch, n_bins):
+    from artimodel.vision.vector_field import _interval_counts
+
+    rng = np.random.default_rng(n_bins)
+    n = 200
+    rows = np.sort(rng.integers(0, n - 1, 6000))  # the last point has no pair
+    a, b = rng.normal(scale=0.03, size=(2, len(rows)))
+    a[:50] = 1e-4  # within d_c of every plane
+    got = {}
+    for flag in (False, True):
+        monkeypatch.setattr(org, "USE_NUMBA", flag)
+        got[flag] = _interval_counts(a, b, rows, n, 0.004, n_bins)
+    np.testing.assert_array_equal(got[True], got[False])
+    assert got[False].shape == (n, n_bins) and got[False][-1].max() == 0
+    assert 0 < got[False].min(axis=1)[:-1].mean() < got[False].max(axis=1)[:-1].mean()
