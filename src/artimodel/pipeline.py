@@ -493,7 +493,11 @@ def build_model(
     t0 = time.perf_counter()
     ref_points = ref_link = ref_state = None
     # the reference frame: the frame with the most object points among those with a known
-    # state; the model's skeleton is its skeleton (seen at reference_state) when it has one
+    # state (a rest frame, when there is one: it shows what the arm hides in the others). The
+    # model's skeleton (seen at reference_state) comes from a frame with the arm on the handle,
+    # as the frames the model will be asked about: the one nearest to the reference in state
+    # (a rest frame's own skeleton, of the object without the arm, recognised the new frames
+    # less well: dishwasher 90 -> 60 %, tap 100 -> 54 % top-1 in the standard evaluation)
     with_skeleton = [k for k, o in enumerate(rep.observations) if o.skeleton is not None]
     skeleton_frame = with_skeleton[0] if with_skeleton else None
     usable = []
@@ -512,8 +516,11 @@ def build_model(
             reference_frame=usable.index(k_ref),
             link_points=_grasp_points(joints, demos, frame_states[k_ref]),
         )
-        if rep.observations[k_ref].skeleton is not None:
-            skeleton_frame = k_ref
+        skel = [k for k in usable if rep.observations[k].skeleton is not None]
+        held = [k for k in skel if not at_rest[k]] or skel
+        if held:
+            gap = [float(np.max(np.abs(frame_states[k] - ref_state))) for k in held]
+            skeleton_frame = held[int(np.argmin(gap))]
     else:
         rep.notes.append("no state reference: the frames' joint states are unknown")
     rep.timings["reference"] = time.perf_counter() - t0

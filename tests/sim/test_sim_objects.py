@@ -43,7 +43,7 @@ def test_builtin_object_simulates(name, tmp_path):
         name, tmp_path / name, frames=1, demos=1, seed=0, demo_duration_s=1.5, noise="none"
     )
     rec = load_recording(out)
-    assert rec.n_frames == 1
+    assert rec.n_frames == 2  # one during the opening, one at rest before it
     _check(rec, 2 if name == "phone_arm" else 1)
 
 

@@ -36,10 +36,10 @@ def _digest(path: Path) -> dict[str, str]:
 
 def test_recording_holds_frames_demos_masks_and_robot(car_door):
     rec = car_door
-    assert rec.n_frames == 5 and len(rec.demos) == 1
+    assert rec.n_frames == 6 and len(rec.demos) == 1  # 5 during the opening + 1 at rest
     assert rec.meta.robot["urdf"] == "kuka_iiwa/model.urdf"
     assert len(rec.meta.robot["joint_names"]) == 7
-    assert rec.robot_positions.shape == (5, 7)
+    assert rec.robot_positions.shape == (6, 7)
     k = rec.timestamps * 30.0
     assert np.all(np.abs(k - np.round(k)) < 0.031)  # on the 30 Hz grid (to the 1 ms step)
     from artimodel.io.depth_png import read_depth_png
@@ -118,20 +118,21 @@ def test_rest_frame_sees_the_object_before_the_arm_reaches_it(car_door):
 
 
 def test_rest_frames_can_be_turned_off(tmp_path):
-    """rest_frames=0: every frame during the opening (the arm on the handle); a negative count
-    is an error."""
-    out = simulate_recording(
-        "drawer",
-        tmp_path / "a",
-        frames=2,
-        demos=1,
-        seed=0,
-        demo_duration_s=1.5,
-        noise="none",
-        rest_frames=0,
-    )
+    """rest_frames=0: every frame during the opening (the arm on the handle), and the same bytes
+    as the recording with a rest frame apart from that frame (its noise has a stream of its
+    own); a negative count is an error."""
+    kw = dict(frames=2, demos=1, seed=0, demo_duration_s=1.5, noise="kinect")
+    out = simulate_recording("drawer", tmp_path / "a", rest_frames=0, **kw)
     rec = load_recording(out)
     assert rec.n_frames == 2 and np.all(rec.timestamps > 0)
+    rec1 = load_recording(simulate_recording("drawer", tmp_path / "b", rest_frames=1, **kw))
+    assert rec1.n_frames == 3 and rec1.timestamps[0] < 0
+    np.testing.assert_array_equal(rec1.timestamps[1:], rec.timestamps)
+    for i in range(2):
+        np.testing.assert_array_equal(rec1.depth(i + 1), rec.depth(i))
+    np.testing.assert_array_equal(rec1.robot_positions[1:], rec.robot_positions)
+    np.testing.assert_array_equal(rec1.demos[0].force, rec.demos[0].force)
+    np.testing.assert_array_equal(rec1.ground_truth.frame_states[1:], rec.ground_truth.frame_states)
     with pytest.raises(SimulationError, match="rest frames to be an integer >= 0"):
         simulate_recording("drawer", tmp_path / "c", frames=3, rest_frames=-1)
 
@@ -143,7 +144,7 @@ def test_frame_states_from_the_demonstration_include_the_rest_frame(car_door):
 
     gt = car_door.ground_truth
     # the rest frame is told apart (it serves the state reference, not the node traces)
-    assert _rest_frames(car_door, car_door.timestamps).tolist() == [True] + [False] * 4
+    assert _rest_frames(car_door, car_door.timestamps).tolist() == [True] + [False] * 5
     fs = _frame_states_from_demo(car_door, gt.joints[0], car_door.timestamps)
     assert fs is not None and fs.shape == (car_door.n_frames, 1)
     assert np.max(np.abs(fs[:, 0] - gt.frame_states[:, 0])) < math.radians(0.5)
@@ -236,7 +237,7 @@ def test_cli_preview_and_json(tmp_path, capsys):
     import json
 
     data = json.loads(capsys.readouterr().out)
-    assert data["frames"] == 2 and data["demos"] == 0
+    assert data["frames"] == 3 and data["demos"] == 0  # --frames 2 during the opening + 1 at rest
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

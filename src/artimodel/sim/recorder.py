@@ -1,12 +1,14 @@
 """Simulated recordings: depth frames at 30 Hz during kinesthetic demonstrations, demonstrations at
 1 kHz and the simulator's ground truth, written with :class:`artimodel.io.RecordingWriter`.
 
-As a real recording would, the camera sees the object at rest before the arm reaches it: the first
-``rest_frames`` depth frames (default 1) are taken about a second before the first demonstration
-starts, with the object in the state that demonstration starts from and the arm parked clear of the
-camera's view of the object (:func:`clear_arm_pose`); the frames' ground-truth state and robot pose
-are recorded as for every frame. The other frames span the first demonstration's opening, with the
-arm holding the handle (it hides part of a small link such as a tap's lever in all of them).
+As a real recording would, the camera sees the object at rest before the arm reaches it: the
+``rest_frames`` depth frames (default 1) that come first are taken about a second before the
+first demonstration starts, with the object in the state that demonstration starts from and the
+arm parked clear of the camera's view of the object (:func:`clear_arm_pose`); the frames'
+ground-truth state and robot pose are recorded as for every frame. They come in addition to the
+``frames`` that span the first demonstration's opening, with the arm holding the handle (it hides
+part of a small link such as a tap's lever in all of them), and their noise is drawn from a stream
+of their own: everything else in the recording is the same bytes with and without them.
 """
 
 from __future__ import annotations
@@ -55,6 +57,8 @@ DEFAULT_DEMO_S = 7.0
 DEFAULT_REST_FRAMES = 1
 #: Rest frames are taken this long [s] (at least) before the first demonstration starts.
 REST_LEAD_S = 1.0
+#: Second entry of the rest frames' noise seed sequence ([seed, REST_STREAM]).
+REST_STREAM = 0x5E57
 #: Parking candidates: the arm's rest posture turned about its base joint by these angles [deg]
 #: away from the direction of the object (0: the rest posture itself, reaching towards it).
 PARK_YAWS_DEG = (90.0, -90.0, 135.0, -135.0, 0.0)
@@ -367,10 +371,10 @@ def simulate_recording(
 ) -> Path:
     """Simulate kinesthetic teaching of an object and write a recording directory.
 
-    Depth frames (``frames`` of them, 30 Hz grid): the first ``rest_frames`` show the object at
-    rest before the first demonstration (arm parked clear, :func:`clear_arm_pose`; times about
-    one second before the demonstration's clock starts, i.e. negative), the others are taken
-    during the opening of the first demonstration, with the arm in view; then ``demos``
+    Depth frames on the 30 Hz grid: first ``rest_frames`` of the object at rest before the first
+    demonstration (arm parked clear, :func:`clear_arm_pose`; times about one second before the
+    demonstration's clock starts, i.e. negative), then ``frames`` during the opening of the first
+    demonstration, with the arm in view; then ``demos``
     demonstrations (the first is the one seen by the camera) are written at 1 kHz with the wrist
     sensor's force, and the ground truth (every frame's state and arm pose).
 
@@ -381,7 +385,8 @@ def simulate_recording(
     out : path
         Recording directory (written atomically; replaced if it exists).
     frames, demos : int
-        Number of depth frames (rest frames included) and of demonstrations (>= 0).
+        Number of depth frames during the first demonstration's opening and of demonstrations
+        (>= 0).
     seed : int
         Same seed, same bytes.
     noise : {"kinect", "none"}
@@ -393,18 +398,18 @@ def simulate_recording(
     demo_duration_s : float
         Mean duration of a demonstration [s] (varied by +-15 %).
     rest_frames : int
-        Frames of the object at rest, arm clear, before the first demonstration (>= 0; at most
-        ``frames - 1``, so that at least one frame sees the object move; none when ``frames`` is
-        0 or 1).
+        Frames of the object at rest, arm clear, before the first demonstration (>= 0; none when
+        ``frames`` is 0). The recording has ``frames + rest_frames`` depth frames; the rest
+        frames' noise has its own random stream, so the other frames, the demonstrations and the
+        ground truth are the same bytes as with ``rest_frames=0``.
 
     Returns
     -------
     path : Path
     """
     frames = _check_int(frames, "the number of frames", "--frames")
-    rest_frames = min(
-        _check_int(rest_frames, "the number of rest frames", "--rest-frames"), max(frames - 1, 0)
-    )
+    rest_frames = _check_int(rest_frames, "the number of rest frames", "--rest-frames")
+    rest_frames = rest_frames if frames else 0
     demos = _check_int(demos, "the number of demonstrations", "--demos")
     noise = _check_noise(noise)
     if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, bool)):
@@ -447,7 +452,7 @@ def _simulate(
             lo, hi, start, rng, fractions, spec.phased, demo_s, _handle_half_length(world)
         )
         plans.append(plan)
-    n_open = frames - n_rest  # frames during the first demonstration's opening
+    n_open = frames  # frames during the first demonstration's opening
     # the first demonstration is the one the camera records: long enough for the frames
     need = (n_open + 1) / FRAME_RATE
     if plans[0].opening_duration < need:
@@ -486,16 +491,21 @@ def _simulate(
             if k == 0 and n_rest:
                 # the object at rest before the arm reaches it: arm parked out of view, on the
                 # 30 Hz grid about REST_LEAD_S before the demonstration's clock starts
+                # (noise from a stream of its own, the arm put back: the rest of the recording
+                # is the same with and without rest frames)
                 q_park = clear_arm_pose(world, cam)
+                q_before, qd_before = world.arm_state()
+                rest_rng = np.random.default_rng(np.random.SeedSequence([seed, REST_STREAM]))
                 world.set_arm(q_park)
                 lead = int(math.ceil(REST_LEAD_S * FRAME_RATE))
                 for r in range(n_rest):
                     depth, seg = cam.render(world.pb)
                     t_rest = (r - n_rest - lead + 1) / FRAME_RATE
                     writer.add_frame(
-                        _noisy(depth, intr, noise, rng), t_rest, q_park, label_mask(world, seg)
+                        _noisy(depth, intr, noise, rest_rng), t_rest, q_park, label_mask(world, seg)
                     )
                     frame_states.append(world.object_state()[0])
+                world.set_arm(q_before, qd_before)
             q_arm = _grasp(world, plan.slide(0.0), q_arm)
             schedule = _frame_schedule(plan, n_open, world.dt) if k == 0 else _FrameSchedule({})
 
