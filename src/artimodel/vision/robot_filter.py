@@ -58,10 +58,24 @@ near the robot, ~10x cheaper than a KD-tree query. Every link's cell sample is t
 the 6 neighbour cells only for the points no link took (in one batch per link); the object
 hypothesis's KD-tree holds only the kept points near the arm and is asked only for the robot
 points in cells with enough of them around.
+
+**numba.** With numba importable (and ``USE_NUMBA`` True, ``ARTIMODEL_NO_NUMBA`` unset) the same
+steps run in a few compiled calls (:mod:`artimodel.vision._numba_robot`) instead of ~15 numpy
+calls per link and pass: the points in the robot's box with their rays and tolerances; every
+link's box points moved into its frame (still numpy matmuls, one per link); both passes of the
+robot test; the object hypothesis's cell prefilter; the best over every link. The masks are
+bit-identical to the numpy code's (the same floating-point operations in the same order; checked
+by tests/vision/test_vision_robot_numba.py and on the cached simulated recordings of issue 3);
+the object hypothesis's plane fit (KD-tree, einsum, eigh) stays numpy. Per-pose constants (the
+stacked boxes, link origins and rotations, the pass-1 order) are cached with the pose, per-model
+ones (the stacked grids) with the links. On the image path's three calls per frame (car_door,
+phone_arm grasp frames, ~100-1800 points each) the filter takes ~0.3-0.5 ms per call instead of
+~1.6 ms.
 """
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -209,6 +223,67 @@ def _links(model: RobotModel) -> list[_Link]:
                 n = np.zeros_like(p)
             out.append(_build_link(name, p, n, cell))
         _LINKS[key] = hit = (model, out)
+    return hit[1]
+
+
+#: Whether the numba kernels (:mod:`artimodel.vision._numba_robot`) are used when numba is
+#: importable (False: the numpy code; ``ARTIMODEL_NO_NUMBA=1`` does the same).
+USE_NUMBA = True
+
+_KERNELS: dict = {}
+
+
+def get_robot_kernels():
+    """The numba kernels of the self-filter (the module :mod:`artimodel.vision._numba_robot`,
+    imported on the first call), or None when numba is missing, ``ARTIMODEL_NO_NUMBA=1`` is set
+    or ``USE_NUMBA`` is False."""
+    if not USE_NUMBA or os.environ.get("ARTIMODEL_NO_NUMBA", "") not in ("", "0"):
+        return None
+    if "k" not in _KERNELS:
+        try:
+            from . import _numba_robot
+        except ImportError:
+            _numba_robot = None
+        _KERNELS["k"] = _numba_robot
+    return _KERNELS["k"]
+
+
+_STACKED: dict[int, tuple[list[_Link], dict]] = {}
+
+
+def _stacked(links: list[_Link]) -> dict:
+    """Every link's grid constants side by side (the numba kernels' inputs), built once per
+    link list (i.e. per model)."""
+    key = id(links)
+    hit = _STACKED.get(key)
+    if hit is None or hit[0] is not links:
+        sizes = np.array([len(link.nearest) for link in links], dtype=np.int64)
+        n_s = np.array([len(link.pn) for link in links], dtype=np.int64)
+        s_off = np.concatenate([[0], np.cumsum(n_s)[:-1]]).astype(np.int64)
+        dims = np.array([link.dims for link in links], dtype=np.int64).reshape(-1, 3)
+        st = {
+            "origin": np.array([link.origin for link in links], dtype=np.float64).reshape(-1, 3),
+            "inv_cell": np.array([1.0 / link.cell for link in links], dtype=np.float64),
+            "cell": np.array([link.cell for link in links], dtype=np.float64),
+            "dims": dims,
+            "strides": np.stack([dims[:, 1] * dims[:, 2], dims[:, 2], np.ones_like(dims[:, 2])], 1),
+            "near_off": np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64),
+            # sample indices into the stacked pn
+            "nearest": np.concatenate(
+                [link.nearest.astype(np.int64) + o for link, o in zip(links, s_off, strict=True)]
+                or [np.zeros(0, dtype=np.int64)]
+            ),
+            "pn": np.ascontiguousarray(
+                np.vstack([link.pn for link in links]) if links else np.zeros((0, 6))
+            ),
+        }
+        st["grid"] = tuple(
+            st[k]
+            for k in ("origin", "inv_cell", "cell", "dims", "strides", "near_off", "nearest", "pn")
+        )
+        if len(_STACKED) >= 4:
+            _STACKED.clear()
+        _STACKED[key] = hit = (links, st)
     return hit[1]
 
 
@@ -362,7 +437,6 @@ def _object_hypothesis(
     d2_obj : ndarray, shape (m,)
         Their squared normalised offset ``(h / w_obj)^2`` from the object's surface.
     """
-    from scipy.spatial import cKDTree
 
     none = (np.zeros(0, dtype=np.int64), np.zeros(0))
     kept = np.flatnonzero(kept & ~hit)
@@ -401,6 +475,15 @@ def _object_hypothesis(
     cand = np.compress(keys[pos] == rkey, robot)
     if len(cand) == 0:
         return none
+    return _object_plane(sub, kept, cand, tol, rays_w, model_error_m, radius)
+
+
+def _object_plane(sub, kept, cand, tol, rays_w, model_error_m, radius):
+    """``_object_hypothesis`` after its cell prefilter: the kept points ``kept``' local plane
+    around the robot points ``cand`` (indices into ``sub``) and their normalised offsets."""
+    from scipy.spatial import cKDTree
+
+    none = (np.zeros(0, dtype=np.int64), np.zeros(0))
     K = np.take(sub, kept, axis=0)
     tree = cKDTree(K, balanced_tree=False, compact_nodes=False)  # (faster to build)
     P = np.take(sub, cand, axis=0)
@@ -437,6 +520,9 @@ def _mask(
     view_point: NDArray[np.float64] | None,
 ) -> NDArray[np.bool_]:
     """The robot test of every point (see the module docstring), shape (n,) bool."""
+    kern = get_robot_kernels()
+    if kern is not None:
+        return _mask_numba(kern, pts, robot, params, view_point)
     n = len(pts)
     is_robot = np.zeros(n, dtype=bool)
     links = _links(robot.model)
@@ -546,6 +632,89 @@ def _mask(
     return is_robot
 
 
+def _mask_numba(
+    kern,
+    pts: NDArray[np.float64],
+    robot: RobotPose,
+    params: SelfFilterParams,
+    view_point: NDArray[np.float64] | None,
+) -> NDArray[np.bool_]:
+    """:func:`_mask` with the numba kernels (:mod:`artimodel.vision._numba_robot`): the same
+    steps, the same floating-point operations (bit-identical masks), in a few compiled calls."""
+    n = len(pts)
+    is_robot = np.zeros(n, dtype=bool)
+    links = _links(robot.model)
+    if n == 0 or not links:
+        return is_robot
+    Ts, pa = _pose_arrays(robot, links)
+    glo, ghi = pa["glo"], pa["ghi"]
+    # the points in the robot's box, their rays and tolerances (SelfFilterParams.tolerances)
+    s0, s2, z0 = (float(v) for v in params.sigma_z)
+    near, sub, rays_w, a_all, lat_all, widest = kern.prelude(
+        pts,
+        glo,
+        ghi,
+        _NO_VP if view_point is None else view_point,
+        float(params.axial_sigmas),
+        s0,
+        s2,
+        z0,
+        float(params.lateral_px * params.pixel_angle_rad),
+        float(params.model_error_m),
+    )
+    if len(near) == 0:
+        return is_robot
+    t_pad = 0.6 * robot.model.sample_spacing
+    rays_w, tol = (None, None) if view_point is None else (rays_w, (a_all, lat_all))
+    widest = params.margin_m if tol is None else float(widest)
+    pad = min(float(np.hypot(widest, widest + t_pad)), GRID_PAD_M)
+    hypothesis = tol is not None and params.object_radius_m > 0
+    reach = pad + params.object_radius_m + 1.8 * links[0].cell
+    # every link's box points in its frame (numpy matmuls, as the numpy path's)
+    pidx, seg, D, Rg = kern.gather_boxes(
+        sub, _NO_RAYS if rays_w is None else rays_w, pa["lo"] - pad, pa["hi"] + pad, pa["t"]
+    )
+    local = np.empty_like(D)
+    rays_l = np.empty_like(Rg)
+    for k, R in enumerate(pa["R"]):
+        s0, s1 = seg[k], seg[k + 1]
+        if s1 > s0:
+            np.matmul(D[s0:s1], R, out=local[s0:s1])  # world -> link: R^T (p - t)
+            if rays_w is not None:
+                np.matmul(Rg[s0:s1], R, out=rays_l[s0:s1])
+    if tol is None:
+        a = lat = np.full(len(sub), float(params.margin_m))
+    else:
+        a, lat = a_all, lat_all
+    st = _stacked(links)
+    rows = (local, rays_l, pidx, seg)
+    hit, score, close = kern.robot_test(
+        len(sub), *rows, pa["order"], a, lat, *st["grid"], t_pad, reach
+    )
+    if hypothesis:
+        kept, cand = kern.hypothesis_candidates(
+            sub, hit, close, glo, params.object_radius_m, OBJECT_MIN_NEIGHBOURS
+        )
+        if len(cand):
+            cand, d2_obj = _object_plane(
+                sub, kept, cand, tol, rays_w, params.model_error_m, params.object_radius_m
+            )
+            win = np.take(score, cand) > d2_obj
+            cand, d2_obj = cand[win], d2_obj[win]
+            if len(cand):
+                g = st["grid"]
+                best = kern.best_over_links(
+                    cand, len(sub), *rows, a, lat, g[0], g[1], *g[3:], t_pad
+                )
+                hit[cand[best > d2_obj]] = False
+    is_robot[near[hit]] = True
+    return is_robot
+
+
+_NO_RAYS = np.zeros((0, 3))
+_NO_VP = np.zeros(0)
+
+
 @single_blas_thread
 def robot_point_mask(
     points_world: ArrayLike,
@@ -614,6 +783,33 @@ def pose_boxes(robot: RobotPose, links: list[_Link]) -> tuple[dict, list]:
     return hit[2], hit[3]
 
 
+def _pose_arrays(robot: RobotPose, links: list[_Link]) -> tuple[dict, dict]:
+    """:func:`pose_boxes` and what the kernels need of the pose (cached with it): the boxes
+    stacked (``lo``, ``hi``: (L, 3)), their union padded by ``GRID_PAD_M`` (``glo``, ``ghi``),
+    the link origins ``t`` (L, 3) and rotations ``R`` (list of (3, 3) views, as the numpy
+    path's) and the links in the order of pass 1 (``order``: by box volume, stable)."""
+    Ts, boxes = pose_boxes(robot, links)
+    key = (id(robot.model), robot.joint_positions.tobytes(), robot.T_base2world.tobytes())
+    hit = _POSES[key]
+    if len(hit) < 5:
+        vol = [float(np.prod(bhi - blo)) for blo, bhi in boxes]
+        pa = {
+            "glo": np.min([b[0] for b in boxes], axis=0) - GRID_PAD_M,
+            "ghi": np.max([b[1] for b in boxes], axis=0) + GRID_PAD_M,
+            "lo": np.array([b[0] for b in boxes]).reshape(-1, 3),
+            "hi": np.array([b[1] for b in boxes]).reshape(-1, 3),
+            "t": np.array([Ts[link.name][:3, 3] for link in links]).reshape(-1, 3),
+            "R": [Ts[link.name][:3, :3] for link in links],
+            "order": np.argsort(vol, kind="stable").astype(np.int64),
+        }
+        _POSES[key] = hit = (*hit, pa)
+    return Ts, hit[4]
+
+
+#: The corners of every link's sample box (link frame, (8, 3)), by id of the link.
+_CORNERS: dict[int, tuple[_Link, NDArray[np.float64]]] = {}
+
+
 def _world_boxes(
     links: list[_Link], Ts: dict[str, NDArray[np.float64]]
 ) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
@@ -621,14 +817,19 @@ def _world_boxes(
     out = []
     for link in links:
         T = Ts[link.name]
-        corners = np.array(
-            [
-                [x, y, z]
-                for x in (link.lo[0], link.hi[0])
-                for y in (link.lo[1], link.hi[1])
-                for z in (link.lo[2], link.hi[2])
-            ]
-        )
-        wc = corners @ T[:3, :3].T + T[:3, 3]
+        corners = _CORNERS.get(id(link))
+        if corners is None or corners[0] is not link:
+            c = np.array(
+                [
+                    [x, y, z]
+                    for x in (link.lo[0], link.hi[0])
+                    for y in (link.lo[1], link.hi[1])
+                    for z in (link.lo[2], link.hi[2])
+                ]
+            )
+            if len(_CORNERS) >= 64:
+                _CORNERS.clear()
+            _CORNERS[id(link)] = corners = (link, c)
+        wc = corners[1] @ T[:3, :3].T + T[:3, 3]
         out.append((wc.min(axis=0), wc.max(axis=0)))
     return out
