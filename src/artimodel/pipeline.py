@@ -138,7 +138,9 @@ class BuildReport:
         Seconds per stage.
     observations : list of FrameObservation
     frame_indices : ndarray, shape (n_used,)
-    traces : ndarray, shape (n_used, n_tracks, 3)
+    traces : ndarray, shape (n_seen, n_tracks, 3)
+        Node traces over the used frames that are not rest frames (``frame_indices`` without
+        the frames taken before the demonstration started).
     trace_analysis : artimodel.kinematics.TraceAnalysis or None
     vision_joint_count : int or None
         Joint count from the skeleton node traces alone (``kinematics.analyse_traces``), before
@@ -357,9 +359,10 @@ def build_model(
     # the arm appearing between them and the first frame of the demonstration would read as
     # motion, and the parts it hides in every later frame as a moving link
     at_rest = _rest_frames(recording, recording.timestamps[idx])
+    seen = np.flatnonzero(~at_rest)  # the frames of the vision-only joint
     node_sets = [
-        o.skeleton.nodes if o.skeleton is not None and not r else np.zeros((0, 3))
-        for o, r in zip(rep.observations, at_rest, strict=True)
+        o.skeleton.nodes if o.skeleton is not None else np.zeros((0, 3))
+        for o in (rep.observations[k] for k in seen)
     ]
     if demos:
         rep.demo_fit = fit_joint_from_demos(
@@ -372,7 +375,8 @@ def build_model(
         )
     single_explains = rep.demo_fit is not None and rep.demo_path_score <= params.max_path_score
     n_joints = 1 if demos else 0
-    if n_good >= 2:
+    n_seen = sum(len(n) > 0 for n in node_sets)
+    if n_seen >= 2:
         rep.traces = track_nodes(node_sets)
         try:
             rep.trace_analysis = analyse_traces(rep.traces, method=params.joint_method)
@@ -397,10 +401,7 @@ def build_model(
             try:
                 refined, refined_states, rinfo = refine_joints_from_clouds(
                     rep.trace_joints,
-                    [
-                        np.zeros((0, 3)) if r else o.points
-                        for o, r in zip(rep.observations, at_rest, strict=True)
-                    ],
+                    [rep.observations[k].points for k in seen],
                     rep.trace_analysis.frame_states,
                     view_point=eye,
                     random_state=params.random_state,
@@ -418,8 +419,8 @@ def build_model(
                 rep.notes.append(f"trace joints not refined on the object clouds: {not_refined}")
     else:
         rep.notes.append(
-            f"skeletons in {n_good} frame(s) only: no node traces, no joint count from vision; "
-            "the joint comes from the demonstrations alone"
+            f"skeletons in {n_seen} frame(s) only (rest frames aside): no node traces, no joint "
+            "count from vision; the joint comes from the demonstrations alone"
         )
     report(progress, "joints", 0.5)
     joints: list[Joint]
@@ -463,9 +464,9 @@ def build_model(
     if len(joints) == 1 and demos and joints[0].type is not JointType.RIGID:
         frame_states = _frame_states_from_demo(recording, joints[0], t_frames)
     if frame_states is None and rep.trace_analysis is not None:
-        frame_states = np.asarray(rep.trace_analysis.frame_states, dtype=float).reshape(
-            len(idx), -1
-        )
+        fs_seen = np.asarray(rep.trace_analysis.frame_states, dtype=float).reshape(len(seen), -1)
+        frame_states = np.full((len(idx), fs_seen.shape[1]), np.nan)
+        frame_states[seen] = fs_seen  # rest frames: unknown from the traces
         if frame_states.shape[1] != len(joints):
             frame_states = None
     rep.frame_states = frame_states
@@ -508,19 +509,31 @@ def build_model(
             if len(o.points) >= 10 and np.all(np.isfinite(frame_states[k]))
         ]
     if usable:
-        k_ref = max(usable, key=lambda k: len(rep.observations[k].points))
-        ref_points, ref_link, ref_state = make_state_reference(
-            [rep.observations[k].points for k in usable],
-            frame_states[usable],
-            joints,
-            reference_frame=usable.index(k_ref),
-            link_points=_grasp_points(joints, demos, frame_states[k_ref]),
-        )
+
+        def largest(frames: list[int]) -> list[int]:
+            return [max(frames, key=lambda k: len(rep.observations[k].points))] if frames else []
+
+        # the largest frame, else (no point labelled moving) the largest with the arm on the handle
+        tries = dict.fromkeys(largest(usable) + largest([k for k in usable if not at_rest[k]]))
+        for k_try in tries:
+            ref_points, ref_link, ref_state = make_state_reference(
+                [rep.observations[k].points for k in usable],
+                frame_states[usable],
+                joints,
+                reference_frame=usable.index(k_try),
+                link_points=_grasp_points(joints, demos, frame_states[k_try]),
+            )
+            if not joints or np.any(ref_link >= 0):
+                break
+            # (measured once: cabinet door seed 2 with the rest frame as the reference)
+            rep.notes.append(f"state reference on frame {int(idx[k_try])}: no moving point")
+        if joints and not np.any(ref_link >= 0):
+            ref_points = ref_link = ref_state = None
         skel = [k for k in usable if rep.observations[k].skeleton is not None]
-        held = [k for k in skel if not at_rest[k]] or skel
-        if held:
-            gap = [float(np.max(np.abs(frame_states[k] - ref_state))) for k in held]
-            skeleton_frame = held[int(np.argmin(gap))]
+        skel_held = [k for k in skel if not at_rest[k]] or skel
+        if skel_held and ref_state is not None:
+            gap = [float(np.max(np.abs(frame_states[k] - ref_state))) for k in skel_held]
+            skeleton_frame = skel_held[int(np.argmin(gap))]
     else:
         rep.notes.append("no state reference: the frames' joint states are unknown")
     rep.timings["reference"] = time.perf_counter() - t0
