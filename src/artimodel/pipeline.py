@@ -513,8 +513,16 @@ def build_model(
         def largest(frames: list[int]) -> list[int]:
             return [max(frames, key=lambda k: len(rep.observations[k].points))] if frames else []
 
-        # the largest frame, else (no point labelled moving) the largest with the arm on the handle
-        tries = dict.fromkeys(largest(usable) + largest([k for k in usable if not at_rest[k]]))
+        # the largest frame, else (no point labelled moving) the largest with the arm on the
+        # handle; a frame with over 1.5 times the points of the largest rest frame (the object
+        # without the arm: about the most it can show) holds something else and is passed over
+        # (measured once: cabinet door seed 2, 83k points against 35k at rest, left the
+        # reference with no moving point and the state estimate 41 deg off)
+        rest = [len(rep.observations[k].points) for k in usable if at_rest[k]]
+        cap = 1.5 * max(rest) if rest else np.inf
+        plausible = [k for k in usable if len(rep.observations[k].points) <= cap]
+        held = [k for k in plausible if not at_rest[k]]
+        tries = dict.fromkeys(largest(plausible) + largest(held))
         for k_try in tries:
             ref_points, ref_link, ref_state = make_state_reference(
                 [rep.observations[k].points for k in usable],
