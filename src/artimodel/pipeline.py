@@ -229,14 +229,22 @@ def observe(
     return FrameObservation(cloud, result, error, time.perf_counter() - t0)
 
 
+def _clock_demo(recording, frame_t: NDArray):
+    """The demonstration the frames share a clock with: the first whose time span ends after the
+    last frame and holds at least one frame; None when no frame falls inside any."""
+    for demo in recording.demos:
+        if demo.n_samples >= 2 and demo.t[0] <= frame_t.max() <= demo.t[-1]:
+            return demo
+    return None
+
+
 def _frame_states_from_demo(recording, joint: Joint, frame_t: NDArray) -> NDArray | None:
-    """States of frames recorded during a demonstration (same clock), else None.
+    """States of frames recorded during a demonstration (same clock, :func:`_clock_demo`), else
+    None.
 
     Frames taken before that demonstration starts (the object at rest before the arm reaches it,
     as the simulator's rest frames) get the state of its first sample: nothing moves the object
-    until the robot grasps it. The demonstration is the first one whose time span ends after
-    the last frame and holds at least one frame; when no frame falls inside any demonstration,
-    None.
+    until the robot grasps it.
 
     Returns
     -------
@@ -244,22 +252,18 @@ def _frame_states_from_demo(recording, joint: Joint, frame_t: NDArray) -> NDArra
     """
     from .kinematics import states_at_times
 
-    for demo in recording.demos:
-        if demo.n_samples < 2 or frame_t.max() > demo.t[-1] or frame_t.max() < demo.t[0]:
-            continue
-        t_q = np.maximum(frame_t, demo.t[0])  # before the demonstration: its start state
-        return states_at_times(joint, demo.t, demo.position, t_q)[:, None]
-    return None
+    demo = _clock_demo(recording, frame_t)
+    if demo is None:
+        return None
+    t_q = np.maximum(frame_t, demo.t[0])  # before the demonstration: its start state
+    return states_at_times(joint, demo.t, demo.position, t_q)[:, None]
 
 
 def _rest_frames(recording, frame_t: NDArray) -> NDArray[np.bool_]:
     """Which frames were taken before the demonstration they share a clock with started (see
-    :func:`_frame_states_from_demo`), shape (n_frames,); none without such a demonstration."""
-    for demo in recording.demos:
-        if demo.n_samples < 2 or frame_t.max() > demo.t[-1] or frame_t.max() < demo.t[0]:
-            continue
-        return frame_t < demo.t[0]
-    return np.zeros(len(frame_t), dtype=bool)
+    :func:`_clock_demo`), shape (n_frames,); none without such a demonstration."""
+    demo = _clock_demo(recording, frame_t)
+    return np.zeros(len(frame_t), dtype=bool) if demo is None else frame_t < demo.t[0]
 
 
 def _grasp_points(joints: list[Joint], demos: list, state: NDArray) -> dict[int, NDArray] | None:
@@ -533,7 +537,6 @@ def build_model(
             )
             if not joints or np.any(ref_link >= 0):
                 break
-            # (measured once: cabinet door seed 2 with the rest frame as the reference)
             rep.notes.append(f"state reference on frame {int(idx[k_try])}: no moving point")
         if joints and not np.any(ref_link >= 0):
             ref_points = ref_link = ref_state = None

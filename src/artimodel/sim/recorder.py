@@ -196,8 +196,8 @@ def clear_arm_pose(world: World, cam: KinectCamera) -> NDArray[np.float64]:
     from .world import ARM_REST
 
     saved = world.arm_state()[0]
-    lo, hi = world.swept_points().min(axis=0), world.swept_points().max(axis=0)
-    c = 0.5 * (lo + hi)
+    swept = world.swept_points()
+    c = 0.5 * (swept.min(axis=0) + swept.max(axis=0))
     toward = math.atan2(float(c[1]), float(c[0]))  # base at the world origin
     best_q, best_n = None, -1
     try:
