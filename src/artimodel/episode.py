@@ -49,8 +49,12 @@ def observe_sim_frame(
     noise: str = "kinect",
     urdf: str | os.PathLike[str] | None = None,
     joint: str | None = None,
+    grasp: bool = True,
 ):
     """Render one simulated frame and return its world points and the arm's pose for the filter.
+
+    The arm holds the handle, or with ``grasp=False`` waits parked out of the camera's view of
+    the object (:func:`artimodel.sim.render_frame`).
 
     Returns
     -------
@@ -64,7 +68,7 @@ def observe_sim_frame(
     from .vision import RobotPose
 
     depth, intr, T, _mask, q = render_frame(
-        object_name, states, seed=seed, noise=noise, urdf=urdf, joint=joint
+        object_name, states, seed=seed, noise=noise, urdf=urdf, joint=joint, grasp=grasp
     )
     pts, _ = points_from_depth(depth, intr, T)
     return pts, RobotPose.from_meta(robot_meta(), q), depth, intr, T

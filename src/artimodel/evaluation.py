@@ -262,10 +262,11 @@ def query_state_bounds(ground_truth) -> tuple[NDArray[np.float64], NDArray[np.fl
     return lo, hi
 
 
-def render_query_frame(case: Case, states: NDArray[np.float64], i: int):
+def render_query_frame(case: Case, states: NDArray[np.float64], i: int, grasp: bool = True):
     """The suite's ``i``-th new frame of a case at joint ``states`` (render seed
-    ``10000 + 97 seed + i``); returns ``(points, robot, T_cam2world)`` as
-    :func:`artimodel.episode.observe_sim_frame` gives them."""
+    ``10000 + 97 seed + i``), the arm holding the handle or (``grasp=False``) parked out of view;
+    returns ``(points, robot, T_cam2world)`` as :func:`artimodel.episode.observe_sim_frame` gives
+    them."""
     from .episode import observe_sim_frame
 
     pts, robot, _depth, _intr, T = observe_sim_frame(
@@ -275,6 +276,7 @@ def render_query_frame(case: Case, states: NDArray[np.float64], i: int):
         noise=case.noise,
         urdf=case.urdf,
         joint=case.joint,
+        grasp=grasp,
     )
     return pts, robot, T
 
@@ -325,32 +327,38 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
         if rep.trace_joints and len(gt_joints) == 1:
             res["trace_joint"] = joint_errors(rep.trace_joints[0], gt_joints[0])
         res["force"] = force_rmse_per_phase(model, rec)
-        # joint state from one frame at random states
+        # joint state from one frame at random states, seen as the robot sees the object before
+        # it reaches for the handle (arm parked out of view: "state_errors") and while it holds
+        # it (the arm hides part of the moving link: "state_errors_held")
         rng = np.random.default_rng(1000 + case.seed)
         lo, hi = query_state_bounds(rec.ground_truth)
-        errs, recog_frames = [], []
+        errs: dict[str, list] = {"state_errors": [], "state_errors_held": []}
+        recog_frames = []
         t0 = time.perf_counter()
         for i in range(cfg["states"]):
             s = lo + rng.uniform(0.05, 0.95, size=len(lo)) * (hi - lo)
-            pts, robot, T = render_query_frame(case, s, i)
-            try:
-                ob = observe(pts, robot, view_point=T[:3, 3])
-            except ArtimodelError as exc:  # no object in this frame: counted, not fatal
-                res.setdefault("frame_failures", []).append(f"{type(exc).__name__}: {exc}")
-                continue
-            if ob.skeleton is not None:
-                recog_frames.append((ob.skeleton, ob.points))
-            if model.reference_points is not None:
-                est = estimate_state(model, ob.points)
-                errs.append(np.abs(est - s))
-        res["timings_s"]["state_estimation"] = (time.perf_counter() - t0) / max(cfg["states"], 1)
-        if errs:
-            e = np.vstack(errs)
-            units = [j.unit for j in gt_joints]
-            res["state_errors"] = [
-                [float(_state_scale(u)[0] * x) for x, u in zip(row, units, strict=False)]
-                for row in e
-            ]
+            for key, grasp in (("state_errors", False), ("state_errors_held", True)):
+                pts, robot, T = render_query_frame(case, s, i, grasp=grasp)
+                try:
+                    ob = observe(pts, robot, view_point=T[:3, 3])
+                except ArtimodelError as exc:  # no object in this frame: counted, not fatal
+                    res.setdefault("frame_failures", []).append(f"{type(exc).__name__}: {exc}")
+                    continue
+                if grasp and ob.skeleton is not None:
+                    recog_frames.append((ob.skeleton, ob.points))
+                if model.reference_points is not None:
+                    est = estimate_state(model, ob.points)
+                    errs[key].append(np.abs(est - s))
+        res["timings_s"]["state_estimation"] = (time.perf_counter() - t0) / max(
+            2 * cfg["states"], 1
+        )
+        units = [j.unit for j in gt_joints]
+        for key, rows in errs.items():
+            if rows:
+                res[key] = [
+                    [float(_state_scale(u)[0] * x) for x, u in zip(row, units, strict=False)]
+                    for row in np.vstack(rows)
+                ]
         res["recognition_skeletons"] = recog_frames
         # execution through the arm from random initial states
         if model.force_policy is not None and len(gt_joints) == 1:
@@ -389,7 +397,11 @@ def _median(x: list[float]) -> float:
 
 def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dict[str, Any]:
     """Aggregate per-case results into the suite's figures of merit."""
-    types, axes, pos, trace_axes, trace_pos, st_deg, st_mm, execs = [], [], [], [], [], [], [], []
+    types, axes, pos, trace_axes, trace_pos, execs = [], [], [], [], [], []
+    st: dict[str, tuple[list[float], list[float]]] = {
+        "state_errors": ([], []),
+        "state_errors_held": ([], []),
+    }
     lim_deg, lim_mm = [], []
     force_ratio, force_moving = [], []
     count_ok, vision_count_ok = [], []
@@ -412,9 +424,10 @@ def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dic
             if "position_mm" in r["trace_joint"]:
                 trace_pos.append(r["trace_joint"]["position_mm"])
         units = ["rad" if j.get("true_type") == "revolute" else "m" for j in r["joints"]]
-        for row in r.get("state_errors", []):
-            for x, u in zip(row, units, strict=False):
-                (st_deg if u == "rad" else st_mm).append(x)
+        for key, (st_deg, st_mm) in st.items():
+            for row in r.get(key, []):
+                for x, u in zip(row, units, strict=False):
+                    (st_deg if u == "rad" else st_mm).append(x)
         for ph in r.get("force", {}).values():
             force_ratio.append(ph["ratio"])
             force_moving.append(ph["ratio_moving"])
@@ -436,8 +449,10 @@ def aggregate(results: list[dict[str, Any]], recognition: dict[str, Any]) -> dic
         "limit_deg_max": float(max(lim_deg)) if lim_deg else math.nan,
         "limit_mm_median": _median(lim_mm),
         "limit_mm_max": float(max(lim_mm)) if lim_mm else math.nan,
-        "state_deg_median": _median(st_deg),
-        "state_mm_median": _median(st_mm),
+        "state_deg_median": _median(st["state_errors"][0]),
+        "state_mm_median": _median(st["state_errors"][1]),
+        "state_held_deg_median": _median(st["state_errors_held"][0]),
+        "state_held_mm_median": _median(st["state_errors_held"][1]),
         "force_rmse_ratio_median": _median(force_ratio),
         "force_rmse_ratio_max": float(max(force_ratio)) if force_ratio else math.nan,
         "force_rmse_moving_ratio_median": _median(force_moving),
@@ -499,6 +514,8 @@ def format_table(per_object: dict[str, dict[str, Any]], overall: dict[str, Any])
         ("limit mm", "limit_mm_median", "{:.1f}"),
         ("state deg", "state_deg_median", "{:.2f}"),
         ("state mm", "state_mm_median", "{:.1f}"),
+        ("held state deg", "state_held_deg_median", "{:.2f}"),
+        ("held state mm", "state_held_mm_median", "{:.1f}"),
         ("force rmse/peak", "force_rmse_ratio_median", "{:.1%}"),
         ("force moving", "force_rmse_moving_ratio_median", "{:.1%}"),
         ("exec ok", "execution_success", "{:.0%}"),

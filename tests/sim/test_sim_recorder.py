@@ -254,3 +254,18 @@ def test_render_frame_shows_the_object_at_the_given_state():
     assert ((m0 == 11) != (m1 == 11)).sum() > 500
     with pytest.raises(SimulationError, match="joint state"):
         render_frame("cabinet_door", [3.0])
+
+
+def test_render_frame_without_grasp_parks_the_arm_out_of_view():
+    """grasp=False: the robot waits clear of the object, as before it reaches for the handle; the
+    tap's lever, which the hand hides while it holds it, is then in view."""
+    from artimodel.sim import render_frame
+    from artimodel.sim.world import ARM_REST
+
+    held = render_frame("tap", [0.6], seed=0, noise="none")
+    clear = render_frame("tap", [0.6], seed=0, noise="none", grasp=False)
+    np.testing.assert_array_equal(held[2], clear[2])  # same camera
+    q = clear[4]
+    assert np.allclose(q[1:], ARM_REST[1:]) and not np.allclose(q, held[4])
+    moving_held, moving_clear = int((held[3] == 11).sum()), int((clear[3] == 11).sum())
+    assert moving_clear > 1.5 * moving_held

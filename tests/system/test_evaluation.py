@@ -23,6 +23,7 @@ def _case(obj, axis, pos, trace_axis, trace_pos=None, count_ok=True):
         ],
         "trace_joint": tj,
         "state_errors": [[0.5], [1.5]],
+        "state_errors_held": [[2.0], [4.0], [9.0]],
         "force": {"opening": {"ratio": 0.02, "ratio_moving": 0.01}},
         "executions": [True, False],
     }
@@ -43,11 +44,12 @@ def test_aggregate_medians_and_vision_position():
     assert agg["position_mm_median"] == pytest.approx(2.0)
     assert agg["trace_axis_deg_median"] == pytest.approx(0.4)
     assert agg["trace_position_mm_median"] == pytest.approx(20.0)
-    assert agg["state_deg_median"] == pytest.approx(1.0)
+    assert agg["state_deg_median"] == pytest.approx(1.0)  # arm parked: the held frames apart
+    assert agg["state_held_deg_median"] == pytest.approx(4.0)
     assert agg["execution_success"] == pytest.approx(0.5)
     table = format_table({"car_door": agg}, agg)
     head = table.splitlines()[0]
-    assert "vision pos mm" in head and "vision axis deg" in head
+    assert "vision pos mm" in head and "vision axis deg" in head and "held state deg" in head
     row = table.splitlines()[2]
     assert row.startswith("| car_door") and "20.0" in row
 

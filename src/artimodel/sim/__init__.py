@@ -21,7 +21,8 @@ initial_state=None, urdf=None, joint=None, progress=None, demo_duration_s=7.0) -
     frames (taken while demo 0 opens) therefore move joint 1 first, then joint 2.
 ``render_frame(object_name, states, seed=0, noise="kinect", robot_q=None, urdf=None, joint=None,
 grasp=True) -> (depth_m (480, 640), Intrinsics, T_cam2world (4, 4), mask (480, 640), robot_q (7,))``
-    One frame at given joint state(s), the arm holding the handle; same camera as the recording.
+    One frame at given joint state(s), the arm holding the handle (``grasp=False``: parked out of
+    view); same camera as the recording.
 ``execute(object_name, initial_state, controller, duration_s, stop=None, seed=0, urdf=None,
 joint=None) -> ExecutionTrace``
     controller(t, state (n_joints,), velocity (n_joints,), handle_position (3,)) -> force (3,) on

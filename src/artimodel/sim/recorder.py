@@ -572,8 +572,10 @@ def render_frame(
 ) -> tuple[NDArray, Intrinsics, NDArray, NDArray, NDArray]:
     """Render one depth frame of an object at given joint state(s).
 
-    The robot holds the handle (IK) unless ``robot_q`` is given (or ``grasp=False``: arm at its
-    rest pose). The camera is placed as in :func:`simulate_recording` for the same object.
+    The robot holds the handle (IK) unless ``robot_q`` is given (or ``grasp=False``: arm parked
+    out of the camera's view of the object, :func:`clear_arm_pose`, as the robot waits before it
+    reaches for the handle). The camera is placed as in :func:`simulate_recording` for the same
+    object.
 
     Returns
     -------
@@ -601,9 +603,7 @@ def render_frame(
         elif grasp:
             q = world.ik_to_handle(0.0)
         else:
-            from .world import ARM_REST
-
-            q = ARM_REST.copy()
+            q = clear_arm_pose(world, cam)
         world.set_arm(q)
         depth, seg = cam.render(world.pb)
         mask = label_mask(world, seg)
