@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from _kinsynth import plate_cloud, unit
+from _kinsynth import perpendicular, plate_cloud, unit
 
 from artimodel.errors import KinematicsError
 from artimodel.geometry import rotate_about_line
@@ -334,3 +334,33 @@ def test_a_lever_the_arm_hides_is_not_pulled_onto_the_static_surface_beside_it()
         errs_occ.append(abs(math.degrees(s_occ[0] - th)))
     assert np.median(errs_plain) > 5.0, errs_plain  # the trap is real
     assert np.median(errs_occ) <= 1.0 and max(errs_occ) <= 2.5, errs_occ
+
+
+def test_a_plate_seen_from_its_other_face_before_it_turns_edge_on_is_still_moving():
+    """A door 4.5 cm thick turns edge-on to the camera at 30 degrees: the frames below show its
+    other face, 4.5 cm behind the face the reference frame (open, the most points) shows. The
+    median over the informative frames then sees the door nowhere it moves to; that it is seen
+    moved, and never in place, in the frames past the turn labels it moving (the dishwasher's
+    door came out 94 % static), and the state of a new frame follows."""
+    rng = np.random.default_rng(15)
+    joint = _door_joint()
+    e = perpendicular(AXIS, np.random.default_rng(7))  # as plate_cloud
+    angles = np.radians([0.0, 6, 12, 18, 24, 36, 48, 60, 75])
+    clouds = []
+    for a in angles:
+        pts, lab = plate_cloud(rng, a, AXIS, ORIGIN, n=5000 if a == angles[-1] else 4000)
+        if a < math.radians(30):
+            normal = rotate_about_line(np.cross(AXIS, e)[None], AXIS, np.zeros(3), a)[0]
+            pts[lab == 0] -= 0.045 * normal
+        clouds.append(pts)
+    ref, link, rs = make_state_reference(clouds, angles[:, None], [joint])
+    assert rs[0] == pytest.approx(angles[-1])
+    # the door's reference points: on its face in the reference frame, off the hinge
+    e_ref, n_ref = rotate_about_line(np.stack([e, np.cross(AXIS, e)]), AXIS, np.zeros(3), rs[0])
+    plate = (np.abs((ref - ORIGIN) @ n_ref) < 0.01) & ((ref - ORIGIN) @ e_ref > 0.05)
+    assert plate.sum() > 1000 and np.mean(link[plate] == 0) > 0.8
+    errs = []
+    for th in np.radians([40.0, 52.0, 66.0]):
+        obs, _ = plate_cloud(rng, th, AXIS, ORIGIN, n=800)
+        errs.append(abs(math.degrees(estimate_joint_state([joint], ref, link, rs, obs)[0] - th)))
+    assert max(errs) <= 1.0, errs

@@ -47,6 +47,9 @@ _SEED_VOX = 3.0
 #: Observed points within this many reference spacings of the static reference are explained
 #: by it and left out of the observation-to-model term (see estimate_joint_state).
 _STATIC_GAP = 1.5
+#: Share of the informative frames that must see a point moved when the median does not (its
+#: surface seen from behind in the others; see _label_by_support).
+_ONE_SIDE_SHARE = 1.0 / 3.0
 #: A point is hidden by an occluder within this angle of its viewing ray (~2.5 pixels of a
 #: 525 px focal length) that is not behind it by more than _HIDE_DEPTH_M (see hidden_by).
 _HIDE_ANGLE_RAD = 0.005
@@ -376,8 +379,12 @@ def make_state_reference(
     "seen" tolerance) and nearer than its place by half a voxel; medians over all the informative
     frames, not a few extreme ones, so that an arm hiding part of the object in a minority of
     frames, or a static part that looks like itself turned by the frames' states (a square post
-    turned by ~90 degrees), does not make a static point moving. The "seen" tolerance is 1.5
-    voxels, or the sensor's noise when larger (measured on the frame nearest in state).
+    turned by ~90 degrees), does not make a static point moving. A point is also on link k when
+    at least a third of the informative frames see its moved place and three times as many as
+    see its place: a door turns edge-on to the camera once in its sweep and the frames on the
+    far side show its other face, a door's thickness away (the dishwasher's door came out 94 %
+    static on the medians alone). The "seen" tolerance is 1.5 voxels, or the sensor's noise
+    when larger (measured on the frame nearest in state).
 
     A point seen neither in place nor moved in (nearly: < 20 %) any informative frame moved
     behind an occluder: the arm that holds a tap's lever hides it in every frame of the opening.
@@ -581,7 +588,12 @@ def _label_by_support(
     lab = np.full(n_ref, -1, dtype=np.int64)
     # moving: seen where the motion puts it (median within 1.5 voxels), clearly nearer than
     # where it was (by half a voxel)
-    moving = informed & (best_gain > 0.5 * vox) & (best_moved <= near)
+    # -- or seen moved in at least a third of them and three times as often as in place: a
+    # plate turns edge-on to the camera once in its sweep, and past that the camera sees its
+    # other face (a dishwasher door's, 4.5 cm behind), so a point is seen moved on one side
+    # only (and the medians of both distances come from the other face's frames)
+    one_side = (seen_moved >= _ONE_SIDE_SHARE) & (seen_moved >= 3.0 * seen_in_place)
+    moving = informed & (((best_gain > 0.5 * vox) & (best_moved <= near)) | one_side)
     lab[moving] = best_hyp[moving]
     # neither seen in place nor seen moved in (nearly) any frame that would tell (moved behind an
     # occluder, e.g. the arm holding it): joins a moving link it touches, grown from the link's
