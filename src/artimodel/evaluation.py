@@ -347,7 +347,7 @@ def evaluate_case(case: Case, suite: str, workdir: Path) -> dict[str, Any]:
                 if grasp and ob.skeleton is not None:
                     recog_frames.append((ob.skeleton, ob.points))
                 if model.reference_points is not None:
-                    est = estimate_state(model, ob)
+                    est = estimate_state(model, ob.points)
                     errs[key].append(np.abs(est - s))
         res["timings_s"]["state_estimation"] = (time.perf_counter() - t0) / max(
             2 * cfg["states"], 1

@@ -111,19 +111,12 @@ class FrameObservation:
         None when no skeleton could be extracted (``error`` says why).
     error : str
     seconds : float
-    robot_points : ndarray, shape (n_robot, 3)
-        The frame's points the self-filter gave to the robot (what hides the object in this
-        view); empty without a robot pose.
-    view_point : ndarray, shape (3,) or None
-        The camera position the frame was observed from.
     """
 
     object_cloud: Any
     skeleton_result: Any
     error: str = ""
     seconds: float = 0.0
-    robot_points: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
-    view_point: NDArray[np.float64] | None = None
 
     @property
     def points(self) -> NDArray[np.float64]:
@@ -233,9 +226,7 @@ def observe(
         error = ""
     except VisionError as exc:
         result, error = None, str(exc)
-    robot_pts = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)[cloud.robot_mask]
-    vp = None if view_point is None else np.asarray(view_point, dtype=np.float64).reshape(3)
-    return FrameObservation(cloud, result, error, time.perf_counter() - t0, robot_pts, vp)
+    return FrameObservation(cloud, result, error, time.perf_counter() - t0)
 
 
 def _clock_demo(recording, frame_t: NDArray):
@@ -583,32 +574,20 @@ def build_model(
     return model, rep
 
 
-def estimate_state(
-    model: ArticulatedModel, observation: FrameObservation | ArrayLike
-) -> NDArray[np.float64]:
-    """Current joint state(s) of the modelled object from one frame.
+def estimate_state(model: ArticulatedModel, object_points: ArrayLike) -> NDArray[np.float64]:
+    """Current joint state(s) of the modelled object from its cloud in one frame.
 
     Parameters
     ----------
     model : ArticulatedModel
         Needs ``reference_points`` (built by :func:`build_model`).
-    observation : FrameObservation or array-like, shape (n_points, 3)
-        The frame as :func:`observe` gives it (the parts of the object the robot hides from the
-        camera then do not count against a state), or the object's points alone.
+    object_points : array-like, shape (n_points, 3)
 
     Returns
     -------
     states : ndarray, shape (n_joints,)
     """
     from .kinematics import estimate_joint_state
-
-    occ = {}
-    if isinstance(observation, FrameObservation):
-        if len(observation.robot_points) and observation.view_point is not None:
-            occ = {"occluders": observation.robot_points, "view_point": observation.view_point}
-        object_points = observation.points
-    else:
-        object_points = observation
 
     if model.reference_points is None or model.reference_state is None:
         raise KinematicsError(
@@ -621,7 +600,6 @@ def estimate_state(
         model.reference_link,
         model.reference_state,
         object_points,
-        **occ,
     )
 
 
@@ -678,7 +656,7 @@ def plan(
             "rebuild it from a recording with at least two demonstrations"
         )
     obs = observe(points_world, robot, params, view_point=view_point)
-    state = estimate_state(model, obs)
+    state = estimate_state(model, obs.points)
     joint = model.joints[model.force_policy.joint]
     s = float(state[model.force_policy.joint])
     profile = model.force_policy.profile(

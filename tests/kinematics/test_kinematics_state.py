@@ -10,12 +10,7 @@ from _kinsynth import perpendicular, plate_cloud, unit
 
 from artimodel.errors import KinematicsError
 from artimodel.geometry import rotate_about_line
-from artimodel.kinematics import (
-    estimate_joint_state,
-    hidden_by,
-    make_state_reference,
-    pose_points,
-)
+from artimodel.kinematics import estimate_joint_state, make_state_reference, pose_points
 from artimodel.types import Joint
 
 AXIS = unit([0.05, 0.0, 1.0])
@@ -273,67 +268,6 @@ def test_a_small_link_keeps_all_its_points_next_to_a_large_static_base():
         s = estimate_joint_state([joint], ref, link, [0.0], obs)
         errs.append(abs(math.degrees(s[0] - th)))
     assert max(errs) <= 0.5, errs
-
-
-def test_hidden_by_takes_what_is_behind_or_at_the_occluder():
-    v = np.zeros(3)
-    occ = np.array([[0.0, 0.0, 1.0]])
-    pts = np.array(
-        [
-            [0.0, 0.0, 2.0],  # behind the occluder: hidden
-            [0.0, 0.0, 1.005],  # at its depth (the padding's surface): hidden
-            [0.0, 0.0, 0.5],  # in front of it: seen
-            [0.1, 0.0, 2.0],  # off its ray (~2.9 deg): seen
-        ]
-    )
-    np.testing.assert_array_equal(hidden_by(pts, occ, v), [True, True, False, False])
-    np.testing.assert_array_equal(hidden_by(pts, np.zeros((0, 3)), v), [False] * 4)
-    with pytest.raises(KinematicsError, match="view_point"):
-        estimate_joint_state(
-            [_tap_joint()], pts, [0, 0, 0, -1], [0.0], pts, occluders=occ, view_point=None
-        )
-
-
-def test_a_lever_the_arm_hides_is_not_pulled_onto_the_static_surface_beside_it():
-    """The camera looks down on a tap whose lever an arm covers beyond 6 cm from the axis; a
-    static board lies where the hidden lever would be 8-25 degrees lower. Scored against the
-    board, the hidden lever points pull the estimate down onto it; with the arm's points as
-    occluders they are left out and the 4 cm of lever in view give the state (to within 1 degree
-    median, as in test_a_link_never_seen_moving_is_found_from_the_grasp_point)."""
-    rng = np.random.default_rng(14)
-    joint = _tap_joint()
-    view = TAP_ORIGIN + [0.0, 0.0, 1.0]
-
-    def lever(n, th):
-        p = np.column_stack(
-            [rng.uniform(0.02, 0.16, n), rng.uniform(-0.0125, 0.0125, n), np.full(n, 0.01)]
-        )
-        return pose_points([joint], p + TAP_ORIGIN, np.zeros(n, int), [0.0], [th])
-
-    def board(th):  # static, at the lever's height, 8-25 degrees below th, 6-17 cm out
-        a = rng.uniform(th - math.radians(25), th - math.radians(8), 1500)
-        r = rng.uniform(0.06, 0.17, 1500)
-        return TAP_ORIGIN + np.column_stack([r * np.cos(a), r * np.sin(a), np.full(1500, 0.01)])
-
-    post = _tap_parts(rng)[0][:5000]
-    errs_plain, errs_occ = [], []
-    for th in np.radians([30.0, 45.0, 60.0, 75.0]):
-        b = board(th)
-        ref = np.concatenate([post, b, lever(600, 0.0)])
-        link = np.r_[-np.ones(len(post) + len(b), int), np.zeros(600, int)]
-        lv = lever(600, th)
-        r = np.linalg.norm((lv - TAP_ORIGIN)[:, :2], axis=1)
-        arm = view + 0.7 * (lv[r > 0.06] - view)  # the forearm, 30 cm above the hidden lever
-        obs = np.concatenate([post, b, lv[r <= 0.06]])
-        obs = obs + rng.normal(scale=5e-4, size=obs.shape)
-        s = estimate_joint_state([joint], ref, link, [0.0], obs)
-        s_occ = estimate_joint_state(
-            [joint], ref, link, [0.0], obs, occluders=arm, view_point=view
-        )
-        errs_plain.append(abs(math.degrees(s[0] - th)))
-        errs_occ.append(abs(math.degrees(s_occ[0] - th)))
-    assert np.median(errs_plain) > 5.0, errs_plain  # the trap is real
-    assert np.median(errs_occ) <= 1.0 and max(errs_occ) <= 2.5, errs_occ
 
 
 def test_a_plate_seen_from_its_other_face_before_it_turns_edge_on_is_still_moving():

@@ -49,7 +49,7 @@ def recognize_frame(store, points, robot=None, view_point=None) -> dict:
     ranking = recognize(obs.skeleton, candidates, points=obs.points)
     name, score = accept(ranking)
     model = dict(candidates)[name]
-    state = estimate_state(model, obs) if model.reference_points is not None else None
+    state = estimate_state(model, obs.points) if model.reference_points is not None else None
     return {
         "name": name,
         "score": score,

@@ -20,13 +20,7 @@ from .joints import (
 )
 from .refine import RefineInfo, refine_joints_from_clouds
 from .slip import refit_for_hand_slip
-from .state import (
-    estimate_joint_state,
-    hidden_by,
-    make_state_reference,
-    pose_points,
-    states_at_times,
-)
+from .state import estimate_joint_state, make_state_reference, pose_points, states_at_times
 from .tracking import default_gate, track_nodes
 
 __all__ = [
@@ -47,7 +41,6 @@ __all__ = [
     "refine_joints_from_clouds",
     "refit_for_hand_slip",
     "estimate_joint_state",
-    "hidden_by",
     "make_state_reference",
     "pose_points",
     "states_at_times",

@@ -158,15 +158,6 @@ MAX_THICKNESS_M = 0.1
 #: (2 voxels for a prismatic root) of a frame where a child link moves.
 CHILD_ROOT_TOL_DEG = 3.0
 
-#: A frame whose cloud's bounding-box diagonal exceeds this multiple of the median diagonal over
-#: the frames holds something else than the object (measured once: cabinet door seed 2, one
-#: frame segmented the floor, 83k points over 2.1 m against 2k to 30k points over 0.9 to 1.25 m
-#: in the others); it is left out (NaN state). It had been taken as the reference frame (the
-#: most points), no point of the floor found a match in the other frames, and the joint was not
-#: refined at all (0.67 deg / 84 mm). Opening a door changes the diagonal by far less (the
-#: simulated doors: at most 1.4 times the median).
-MAX_DIAG_RATIO = 1.5
-
 
 @dataclass
 class RefineInfo:
@@ -1267,13 +1258,6 @@ def refine_joints_from_clouds(
         return done(joints, fs_in)
     rng = np.random.default_rng(random_state)
     diags = [float(np.linalg.norm(np.ptp(cl[k], axis=0))) for k in usable]
-    # a frame much larger than the others shows something else (MAX_DIAG_RATIO)
-    usable = [
-        k for k, d in zip(usable, diags, strict=True) if d <= MAX_DIAG_RATIO * np.median(diags)
-    ]
-    if len(usable) < 3:
-        info.reason = f"only {len(usable)} frames with a plausible object cloud (need 3)"
-        return done(joints, fs_in)
     voxel = voxel_m if voxel_m is not None else max(float(np.median(diags)) / 120.0, 0.003)
     info.voxel_m = voxel
     tau = 3.0 * voxel

@@ -32,13 +32,7 @@ from ..geometry import move_along_joint, voxel_downsample
 from ..types import Joint, JointType
 from ..validation import check_points
 
-__all__ = [
-    "estimate_joint_state",
-    "hidden_by",
-    "make_state_reference",
-    "pose_points",
-    "states_at_times",
-]
+__all__ = ["estimate_joint_state", "make_state_reference", "pose_points", "states_at_times"]
 
 #: A link grows over unlabelled reference points within this many voxels of it, and starts
 #: from those within ``_SEED_VOX`` voxels of a known link point (see make_state_reference).
@@ -50,10 +44,6 @@ _STATIC_GAP = 1.5
 #: Share of the informative frames that must see a point moved when the median does not (its
 #: surface seen from behind in the others; see _label_by_support).
 _ONE_SIDE_SHARE = 1.0 / 3.0
-#: A point is hidden by an occluder within this angle of its viewing ray (~2.5 pixels of a
-#: 525 px focal length) that is not behind it by more than _HIDE_DEPTH_M (see hidden_by).
-_HIDE_ANGLE_RAD = 0.005
-_HIDE_DEPTH_M = 0.01
 
 
 def _chain(joints: list[Joint], k: int) -> list[int]:
@@ -122,60 +112,6 @@ def _bounds(joint: Joint, margin: float) -> tuple[float, float]:
     return lo - pad, hi + pad
 
 
-class _Occluders:
-    """Which points an occluding cloud hides from a view point (see :func:`hidden_by`)."""
-
-    def __init__(self, occluders: ArrayLike, view_point: ArrayLike | None) -> None:
-        if view_point is None:
-            raise KinematicsError(
-                "Expected the camera's view_point with occluders (T_cam2world[:3, 3]), got None"
-            )
-        self.v = np.asarray(view_point, dtype=np.float64).reshape(3)
-        occ = np.asarray(occluders, dtype=np.float64).reshape(-1, 3)
-        occ = occ[np.all(np.isfinite(occ), axis=1)]
-        rel = occ - self.v
-        self.r = np.linalg.norm(rel, axis=1)
-        ok = self.r > 0
-        self.r = self.r[ok]
-        self.tree = cKDTree(rel[ok] / self.r[:, None]) if ok.any() else None
-
-    def hides(self, points: NDArray[np.float64]) -> NDArray[np.bool_]:
-        if self.tree is None:
-            return np.zeros(len(points), dtype=bool)
-        rel = points - self.v
-        r = np.linalg.norm(rel, axis=1)
-        d, j = self.tree.query(
-            rel / np.maximum(r, 1e-12)[:, None], k=1, distance_upper_bound=_HIDE_ANGLE_RAD
-        )
-        hit = np.isfinite(d)
-        out = np.zeros(len(points), dtype=bool)
-        out[hit] = self.r[j[hit]] < r[hit] + _HIDE_DEPTH_M
-        return out
-
-
-def hidden_by(
-    points: ArrayLike, occluders: ArrayLike, view_point: ArrayLike
-) -> NDArray[np.bool_]:
-    """Which points the occluders hide from the view point.
-
-    A point is hidden when an occluder lies within ``_HIDE_ANGLE_RAD`` (about 2.5 Kinect pixels)
-    of its viewing ray and not behind it by more than ``_HIDE_DEPTH_M``: in front of it, or at
-    its depth (the self-filter's padding takes the object surface right next to the arm with
-    the arm).
-
-    Parameters
-    ----------
-    points : array-like, shape (n_points, 3)
-    occluders : array-like, shape (n_occ, 3)
-    view_point : array-like, shape (3,)
-
-    Returns
-    -------
-    hidden : ndarray, shape (n_points,), bool
-    """
-    return _Occluders(occluders, view_point).hides(check_points(points, min_points=0))
-
-
 def estimate_joint_state(
     joints: list[Joint],
     reference_points: ArrayLike,
@@ -188,16 +124,8 @@ def estimate_joint_state(
     margin: float = 0.15,
     trim: float = 0.95,
     random_state: int | None = 0,
-    occluders: ArrayLike | None = None,
-    view_point: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
     """Joint states that best align the model's moved reference cloud with an observed cloud.
-
-    With ``occluders`` (the points the self-filter gave to the robot) and the camera's
-    ``view_point``, a moved reference point that the robot hides in this view (see
-    :func:`hidden_by`) is left out of the model-to-observation term: the arm holding a tap's
-    lever hides most of it, and the hidden lever points, scored against the static surfaces they
-    would fall on at other states, biased the estimate by several degrees.
 
     Parameters
     ----------
@@ -220,10 +148,6 @@ def estimate_joint_state(
     trim : float
         Fraction of (truncated) nearest-neighbour distances kept in each direction.
     random_state : int or None
-    occluders : array-like, shape (n_occ, 3), optional
-        Points in front of which nothing is seen in this frame (the robot's points).
-    view_point : array-like, shape (3,), optional
-        Camera position (needed with ``occluders``).
 
     Returns
     -------
@@ -275,14 +199,9 @@ def estimate_joint_state(
         obs_moving = obs
     if len(obs_moving) < 3:
         obs_moving = obs
-    occ = _Occluders(occluders, view_point) if occluders is not None else None
 
     def cost(s: NDArray) -> float:
         moved = pose_points(joints, mov_pts, mov_lab, rs, s)
-        if occ is not None:
-            seen = ~occ.hides(moved)
-            if seen.sum() >= max(3, 0.1 * len(moved)):  # else the view tells nothing: all count
-                moved = moved[seen]
         d1 = np.minimum(tree_obs.query(moved, k=1)[0], tau)
         d2 = np.minimum(cKDTree(moved).query(obs_moving, k=1)[0], tau)
         return 0.5 * (_trimmed(d1, trim) + _trimmed(d2, trim))

@@ -98,32 +98,13 @@ def track_nodes(
     gate = float(max_distance_m) if max_distance_m is not None else default_gate(frames)
     if not gate > 0:
         raise KinematicsError(f"Expected a positive max_distance_m, got {max_distance_m!r}")
-    # a track: its observations {frame: pos}, its last position, velocity and frame, and the
-    # same state before its last observation ("prev", None for a track seen once)
-    tracks: list[dict] = []
+    tracks: list[dict] = []  # {"obs": {frame: pos}, "last": pos, "vel": v, "last_f": f}
     for f, nodes in enumerate(frames):
         live = [t for t in tracks if f - t["last_f"] <= max_gap + 1]
         assigned = np.zeros(len(nodes), dtype=bool)
         if live and len(nodes):
             pred = np.array([t["last"] + t["vel"] * (f - t["last_f"]) for t in live])
             cost = cdist(pred, nodes)
-            # the same prediction without the track's last observation, for the nodes the
-            # prediction misses (beyond the gate): a node that the skeleton put elsewhere in one
-            # frame (a door seen edge-on) gave its track a false velocity, and the track would be
-            # lost in the next frame (cabinet door, no noise: after frame 12 of 20)
-            pred2 = np.array(
-                [
-                    t["prev"][0] + t["prev"][1] * (f - t["prev"][2])
-                    if t["prev"] is not None
-                    else np.full(3, np.inf)
-                    for t in live
-                ]
-            )
-            with np.errstate(invalid="ignore"):
-                cost2 = cdist(pred2, nodes)
-            cost2[~np.isfinite(cost2)] = np.inf
-            skip = (cost > gate) & (cost2 <= gate)
-            cost = np.minimum(cost, cost2)
             big = gate * 1e3 + 1.0
             c = np.where(cost <= gate, cost, big)
             rows, cols = linear_sum_assignment(c)
@@ -131,21 +112,13 @@ def track_nodes(
                 if c[r, k] >= big:
                     continue
                 t = live[r]
-                if skip[r, k]:  # the last observation was the outlier: drop it
-                    del t["obs"][t["last_f"]]
-                    t["last"], t["vel"], t["last_f"] = t["prev"]
-                    t["prev"] = None
                 gap = f - t["last_f"]
-                t["prev"] = (t["last"], t["vel"], t["last_f"])
                 t["vel"] = (nodes[k] - t["last"]) / gap
                 t["last"], t["last_f"] = nodes[k], f
                 t["obs"][f] = nodes[k]
                 assigned[k] = True
         for k in np.nonzero(~assigned)[0]:
-            tracks.append(
-                {"obs": {f: nodes[k]}, "last": nodes[k], "vel": np.zeros(3), "last_f": f,
-                 "prev": None}
-            )
+            tracks.append({"obs": {f: nodes[k]}, "last": nodes[k], "vel": np.zeros(3), "last_f": f})
     tracks = [t for t in tracks if len(t["obs"]) >= min_length]
     traces = np.full((n_frames, len(tracks), 3), np.nan)
     for j, t in enumerate(tracks):

@@ -25,8 +25,6 @@ __all__ = [
     "group_pairs",
     "nearest_sample_pixels",
     "output_masks",
-    "png_unfilter16",
-    "samples",
 ]
 
 
@@ -179,85 +177,6 @@ def first_samples(valid, s, Hc, Wc):
                 nb[n] = cnt
                 n += 1
     return cell[:n].copy(), sr[:n].copy(), sc[:n].copy(), nb[:n].copy()
-
-
-@njit(cache=True)
-def samples(valid, depth, s, Hc, Wc, fx, fy, cx, cy, T, fv, vpf):
-    """The samples stage of :func:`artimodel.vision.organised.object_cloud_organised` in one
-    pass: per cell of s x s pixels (row-major) its first pixel with depth (raster order) and its
-    number of pixels with depth, then what the numpy code derives from them with the same
-    floating-point operations: the cells' rows and columns, the samples' depths and world
-    points (:func:`back_project`), their weights ``nb min(1, vpf (z / fv)^2)``, the grid of
-    sample indices (-1: none) and the grid of sample depths (0: none), both flat (Hc Wc,).
-
-    Returns
-    -------
-    cell, rc, cc, sr, sc, nb, z, P, w, idx_img, zc
-    """
-    H, W = valid.shape
-    m = Hc * Wc
-    cell = np.empty(m, dtype=np.int64)
-    sr = np.empty(m, dtype=np.int64)
-    sc = np.empty(m, dtype=np.int64)
-    nb = np.empty(m, dtype=np.int64)
-    idx_img = np.full(m, -1, dtype=np.int64)
-    cnt = np.zeros(Wc, dtype=np.int64)
-    fr = np.empty(Wc, dtype=np.int64)
-    fc = np.empty(Wc, dtype=np.int64)
-    n = 0
-    for i in range(Hc):
-        cnt[:] = 0
-        for a in range(s):
-            r = i * s + a
-            if r >= H:
-                break
-            for j in range(Wc):
-                c0 = j * s
-                for b in range(s):
-                    c = c0 + b
-                    if c >= W:
-                        break
-                    if valid[r, c]:
-                        if cnt[j] == 0:
-                            fr[j] = r
-                            fc[j] = c
-                        cnt[j] += 1
-        for j in range(Wc):
-            if cnt[j] > 0:
-                cell[n] = i * Wc + j
-                sr[n] = fr[j]
-                sc[n] = fc[j]
-                nb[n] = cnt[j]
-                idx_img[i * Wc + j] = n
-                n += 1
-    cell = cell[:n].copy()
-    sr = sr[:n].copy()
-    sc = sc[:n].copy()
-    nb = nb[:n].copy()
-    rc = np.empty(n, dtype=np.int64)
-    cc = np.empty(n, dtype=np.int64)
-    z = np.empty(n)
-    P = np.empty((n, 3))
-    w = np.empty(n)
-    zc = np.zeros(m)
-    for q in range(n):
-        rc[q] = cell[q] // Wc
-        cc[q] = cell[q] - rc[q] * Wc
-        zi = depth[sr[q], sc[q]]
-        z[q] = zi
-        zc[cell[q]] = zi
-        x = (sc[q] - cx) * (zi / fx)
-        y = (sr[q] - cy) * (zi / fy)
-        for k in range(3):
-            acc = x * T[k, 0]
-            acc += y * T[k, 1]
-            acc += zi * T[k, 2]
-            acc += T[k, 3]
-            P[q, k] = acc
-        t = zi / fv
-        t = vpf * (t * t)
-        w[q] = nb[q] * min(1.0, t)
-    return cell, rc, cc, sr, sc, nb, z, P, w, idx_img, zc
 
 
 @njit(cache=True)
@@ -473,54 +392,3 @@ def fragment_border(img, base, W2, frag):
                 m += 1
                 break
     return out[:m].copy()
-
-
-@njit(cache=True)
-def png_unfilter16(raw, H, W):
-    """Pixels of a non-interlaced 16-bit greyscale PNG from its inflated image data ``raw``
-    (uint8, ``H (1 + 2 W)`` bytes: per row a filter byte, then the big-endian samples): the
-    PNG filters (none, sub, up, average, Paeth; 2 bytes per pixel) undone row by row, in place
-    in a copy of ``raw``. Returns (pixels, ok): uint16 (H, W), and False on a filter byte
-    above 4 (a damaged file)."""
-    stride = 1 + 2 * W
-    n = 2 * W
-    buf = raw.copy()
-    out = np.empty((H, W), dtype=np.uint16)
-    zero = np.zeros(stride, dtype=np.uint8)
-    for y in range(H):
-        cur = buf[y * stride + 1 : (y + 1) * stride]
-        prev = buf[(y - 1) * stride + 1 : y * stride] if y > 0 else zero[1:]
-        f = buf[y * stride]
-        if f == 1:
-            for x in range(2, n):
-                cur[x] = cur[x] + cur[x - 2]
-        elif f == 2:
-            for x in range(n):
-                cur[x] = cur[x] + prev[x]
-        elif f == 3:
-            for x in range(min(2, n)):
-                cur[x] = cur[x] + (prev[x] >> 1)
-            for x in range(2, n):
-                cur[x] = cur[x] + ((np.int32(cur[x - 2]) + np.int32(prev[x])) >> 1)
-        elif f == 4:
-            for x in range(min(2, n)):
-                cur[x] = cur[x] + prev[x]  # a = c = 0: the predictor is b
-            for x in range(2, n):
-                a = np.int32(cur[x - 2])
-                b = np.int32(prev[x])
-                c = np.int32(prev[x - 2])
-                pa = abs(b - c)
-                pb = abs(a - c)
-                pc = abs(a + b - c - c)
-                if pa <= pb and pa <= pc:
-                    pr = a
-                elif pb <= pc:
-                    pr = b
-                else:
-                    pr = c
-                cur[x] = cur[x] + pr
-        elif f != 0:
-            return out, False
-        for x in range(W):
-            out[y, x] = (np.uint16(cur[2 * x]) << 8) | cur[2 * x + 1]
-    return out, True

@@ -439,44 +439,27 @@ def object_cloud_organised(
     # sparse returns (a noisy or grazing surface) keep their samples as they keep their voxels
     Hc, Wc = -(-H // s), -(-W // s)
     kern = get_kernels() if USE_NUMBA else None
-    depth_flat, valid_flat = depth.reshape(-1), valid.reshape(-1)
-    f = 0.5 * (intr.fx + intr.fy)
-    zc = None
     if kern is not None:
-        # the lines below in one compiled pass (the same operations)
-        cell, rc, cc, sr, sc, nb_s, z, P, w, idx_flat, zc = kern.samples(
-            valid,
-            depth,
-            s,
-            Hc,
-            Wc,
-            float(intr.fx),
-            float(intr.fy),
-            float(intr.cx),
-            float(intr.cy),
-            np.ascontiguousarray(T, dtype=np.float64),
-            f * params.voxel_m,
-            VOXELS_PER_FOOTPRINT,
-        )
-        idx_img = idx_flat.reshape(Hc, Wc)
-        n_s = len(P)
+        cell, sr, sc, nb_s = kern.first_samples(valid, s, Hc, Wc)
+        rc, cc = np.divmod(cell, Wc)
     else:
         cell, rc, cc, sr, sc, nb_s = _first_samples(valid, s, Hc, Wc)
-        z = np.take(depth_flat, sr * W + sc)
-        P = _back_project(sr, sc, z, intr, T)
-        n_s = len(P)
-        # voxels a sample stands for: its pixels' footprint, at most one voxel per pixel
-        w = nb_s * np.minimum(1.0, VOXELS_PER_FOOTPRINT * (z / (f * params.voxel_m)) ** 2)
-        idx_img = np.full((Hc, Wc), -1, dtype=np.int64)
-        idx_img.reshape(-1)[cell] = np.arange(n_s)
+    depth_flat, valid_flat = depth.reshape(-1), valid.reshape(-1)
+    z = np.take(depth_flat, sr * W + sc)
+    P = _back_project(sr, sc, z, intr, T)
+    n_s = len(P)
+    f = 0.5 * (intr.fx + intr.fy)
+    # voxels a sample stands for: its pixels' footprint, at most one voxel per pixel
+    w = nb_s * np.minimum(1.0, VOXELS_PER_FOOTPRINT * (z / (f * params.voxel_m)) ** 2)
+    idx_img = np.full((Hc, Wc), -1, dtype=np.int64)
+    idx_img.reshape(-1)[cell] = np.arange(n_s)
     t1 = time.process_time()
     timings["voxels"] = t1 - t0
     # --- self-filter on the samples ----------------------------------------------------------
     robot_s = np.zeros(n_s, dtype=bool)
     if robot is not None:
-        if zc is None:
-            zc = np.zeros(Hc * Wc)
-            zc[cell] = z
+        zc = np.zeros(Hc * Wc)
+        zc[cell] = z
         zc = zc.reshape(Hc, Wc)
         cand = np.flatnonzero(np.take(_robot_candidates(robot, T, intr, zc, s).reshape(-1), cell))
         robot_s[cand] = _robot_samples(cand, rc, cc, P, (Hc, Wc), robot, params.robot, vp)
