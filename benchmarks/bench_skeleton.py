@@ -11,9 +11,24 @@ RANSAC planes, clustering, skeleton; the segmentation's stages from ``ObjectClou
 both segmentation methods of ``object_cloud_from_depth`` ('image', the default, and 'points'), on a
 synthetic scene and, when PyBullet is installed, on a simulated car_door / phone_arm frame with
 the arm in view. Times are medians of ``--repeats`` runs;
-"cpu" is process time (what one core spends: robust to other load on the machine), "wall" the
-elapsed time. The anchor is numpy sorting 1e6 floats, measured in the same run, so runs on
-different machines compare as ratios. If pc-skeletor is importable its time on the same 5k cloud is
+"cpu" is process time (what one core spends), "wall" the elapsed time. The whole-frame table
+times the frame as one call per repeat and takes its stage columns from the same runs (they add
+up to it), prints the minimum next to the median, and clears the self-filter's per-pose cache
+before every repeat (a recording's next frame has a new arm pose: its forward kinematics and link
+boxes, ~0.3 ms, belong to the frame).
+
+Why one session measured ~50 ms per frame here and ~39 ms min in an A/B script: the same work
+(the A/B timed the same calls), measured differently. On this 2-vCPU VM process time is not
+robust to other load: with the other core busy the same frame costs 20-40 % more CPU time
+(shared caches, memory bandwidth, hypervisor steal counted as guest time), and the anchor moves
+with it (7.1 ms quiet, 10.5 ms in that session's run); a median of 7 under load sits well above
+the minimum of 20-30 interleaved runs. Compare runs by the ratio to the anchor of the same run,
+or by the minimum. Nothing one-time is inside the timed frame (one warm-up call; numba's cache
+is loaded before; the robot model is built once per URDF, as in a recording; ~1 page fault per
+frame, so allocation does not reach the kernel).
+
+The anchor is numpy sorting 1e6 floats, measured in the same run, so runs on different machines
+compare as ratios. If pc-skeletor is importable its time on the same 5k cloud is
 printed with the ratio. ``--agreement CACHE`` compares the two segmentation methods on the
 cached simulated recordings of ``benchmarks/eval_vision_sim.py --cache CACHE``; with
 ``--reference PICKLE`` it saves (first run) or compares against (later runs) every cached frame's
@@ -41,12 +56,16 @@ import numpy as np  # noqa: E402
 
 from artimodel.io import depth_from_units, depth_to_units, read_depth_png, write_depth_png  # noqa: E402
 from artimodel.vision import extract_skeleton, object_cloud_from_depth  # noqa: E402
+from artimodel.vision import robot_filter as _robot_filter  # noqa: E402
 from artimodel.vision import synthetic as sy  # noqa: E402
 
 AGREEMENT_OBJECTS = ("car_door", "cabinet_door", "dishwasher", "drawer", "tap", "phone_arm")
 
 
-def _median_times(fn, repeats: int) -> tuple[float, float, object]:
+def _median_times(fn, repeats: int, with_min: bool = False):
+    """Median CPU and wall time of ``repeats`` calls after one warm-up call, and the last
+    result (and, with ``with_min``, the minimum CPU time: the time the work takes when nothing
+    else on the machine gets in its way)."""
     fn()  # warm-up
     cpu, wall, out = [], [], None
     for _ in range(repeats):
@@ -54,6 +73,8 @@ def _median_times(fn, repeats: int) -> tuple[float, float, object]:
         out = fn()
         cpu.append(time.process_time() - c0)
         wall.append(time.perf_counter() - w0)
+    if with_min:
+        return float(np.median(cpu)), float(np.median(wall)), out, float(np.min(cpu))
     return float(np.median(cpu)), float(np.median(wall)), out
 
 
@@ -147,20 +168,25 @@ SKEL_STAGES = {
 
 
 def _frame_rows(repeats: int, anchor: float) -> None:
+    """The whole frame, depth PNG -> topology, timed as one call per repeat; the per-stage
+    columns come from the same runs (``ObjectCloud.timings``, ``SkeletonResult.timings``), so
+    that they add up to the frame (a stage timed in a loop of its own runs warmer and hides
+    nothing but costs the same)."""
     print(
-        f"\nwhole frame, depth PNG -> topology (median of {repeats}), ms cpu; segmentation by "
-        "method: 'image' (default: decided on a strided sample of the organised image) and "
-        "'points' (the voxel-grid path on every pixel); per-stage columns are ObjectCloud.timings "
-        "and SkeletonResult.timings (scale: object scale r; field: working cloud, neighbourhoods, "
-        "cutting planes, smoothing; lines: clusters, skeletal points, lines, topology); 'x anc' "
-        "columns are the time / the anchor"
+        f"\nwhole frame, depth PNG -> topology ({repeats} repeats after a warm-up), ms cpu; "
+        "segmentation by method: 'image' (default: decided on a strided sample of the organised "
+        "image) and 'points' (the voxel-grid path on every pixel); stage columns: medians over "
+        "the same runs (read: PNG decode + metres; segmentation stages from ObjectCloud.timings; "
+        "scale: object scale r; field: working cloud, neighbourhoods, cutting planes, smoothing; "
+        "lines: clusters, skeletal points, lines, topology); frame: median and min of the whole; "
+        "'x anc': the median / the anchor"
     )
     print(
         f"{'frame':<22} {'method':<6} {'n_obj':>6} {'read':>5} "
         + " ".join(f"{c:>8}" for c in SEG_STAGES)
-        + f" {'segment':>8} {'x anc':>5} "
+        + f" {'segment':>8} "
         + " ".join(f"{c:>6}" for c in SKEL_STAGES)
-        + f" {'skeleton':>8} {'x anc':>5} {'frame':>6} {'wall':>6} {'x anchor':>8}  result"
+        + f" {'skeleton':>8} {'frame':>6} {'min':>6} {'wall':>6} {'x anc':>6}  result"
     )
     frames = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -186,63 +212,49 @@ def _frame_rows(repeats: int, anchor: float) -> None:
         except Exception as exc:  # noqa: BLE001 - the simulator is optional here
             print(f"  (simulated frames skipped: {type(exc).__name__}: {exc})")
         for label, p, intr_f, T, robot in frames:
-
-            def read(p=p, intr_f=intr_f):
-                return depth_from_units(read_depth_png(p), intr_f.depth_scale)
-
-            c_read, _, depth_m = _median_times(read, repeats)
+            vp = np.asarray(T)[:3, 3]
             for method in ("image", "points"):
+                runs = []
 
-                def seg(d, intr_f=intr_f, T=T, robot=robot, method=method):
-                    return object_cloud_from_depth(d, intr_f, T, robot=robot, method=method)
+                def whole(p=p, intr_f=intr_f, T=T, robot=robot, method=method, vp=vp, runs=runs):
+                    # every repeat is a new frame: its robot pose's forward kinematics and link
+                    # boxes are computed again (the self-filter caches them per pose, and the
+                    # repeats share one pose; a recording's next frame has another)
+                    _robot_filter._POSES.clear()
+                    c0 = time.process_time()
+                    d = depth_from_units(read_depth_png(p), intr_f.depth_scale)
+                    c1 = time.process_time()
+                    c = object_cloud_from_depth(d, intr_f, T, robot=robot, method=method)
+                    c2 = time.process_time()
+                    res = extract_skeleton(c.points, base_normal=c.base_normal, view_point=vp)
+                    c3 = time.process_time()
+                    runs.append((c1 - c0, c2 - c1, c3 - c2, c.timings, res.timings))
+                    return c, res
 
-                stage_runs = []
-
-                def seg_once(d=depth_m, runs=stage_runs, seg=seg):
-                    out = seg(d)
-                    runs.append(out.timings)
-                    return out
-
-                c_seg, _, cloud = _median_times(seg_once, repeats)
+                c_all, w_all, (cloud, res), c_min = _median_times(whole, repeats, with_min=True)
+                runs = runs[1:]  # the warm-up
                 k = 0 if method == "image" else 1
+                med = lambda v: float(np.median(v))  # noqa: E731
                 st = {
-                    col: (
-                        float(np.median([r.get(keys[k], np.nan) for r in stage_runs[1:]]))
-                        if keys[k]
-                        else np.nan
-                    )
+                    col: med([r[3].get(keys[k], np.nan) for r in runs]) if keys[k] else np.nan
                     for col, keys in SEG_STAGES.items()
                 }
-                vp = np.asarray(T)[:3, 3]
-                sk_runs = []
-
-                def skel_once(c=cloud, vp=vp, runs=sk_runs):
-                    out = extract_skeleton(c.points, base_normal=c.base_normal, view_point=vp)
-                    runs.append(out.timings)
-                    return out
-
-                c_sk, _, res = _median_times(skel_once, repeats)
                 sk_st = {
-                    col: float(np.median([sum(r.get(k, 0.0) for k in keys) for r in sk_runs[1:]]))
+                    col: med([sum(r[4].get(x, 0.0) for x in keys) for r in runs])
                     for col, keys in SKEL_STAGES.items()
                 }
-
-                def whole(seg=seg, vp=vp):
-                    c = seg(read())
-                    return extract_skeleton(c.points, base_normal=c.base_normal, view_point=vp)
-
-                c_all, w_all, _ = _median_times(whole, repeats)
                 sk = res.skeleton
                 cells = " ".join(
                     f"{'-':>8}" if np.isnan(v) else f"{1e3 * v:>8.1f}" for v in st.values()
                 )
                 sk_cells = " ".join(f"{1e3 * v:>6.1f}" for v in sk_st.values())
                 print(
-                    f"{label:<22} {method:<6} {len(cloud.points):>6} {1e3 * c_read:>5.1f} "
-                    f"{cells} {1e3 * c_seg:>8.1f} {c_seg / anchor:>5.2f} {sk_cells} "
-                    f"{1e3 * c_sk:>8.1f} {c_sk / anchor:>5.2f} {1e3 * c_all:>6.1f} "
-                    f"{1e3 * w_all:>6.1f} {c_all / anchor:>8.2f}  {len(sk.lines)} lines "
-                    f"{sk.n_roots} roots {sk.n_links} links"
+                    f"{label:<22} {method:<6} {len(cloud.points):>6} "
+                    f"{1e3 * med([r[0] for r in runs]):>5.1f} {cells} "
+                    f"{1e3 * med([r[1] for r in runs]):>8.1f} {sk_cells} "
+                    f"{1e3 * med([r[2] for r in runs]):>8.1f} {1e3 * c_all:>6.1f} "
+                    f"{1e3 * c_min:>6.1f} {1e3 * w_all:>6.1f} {c_all / anchor:>6.2f}  "
+                    f"{len(sk.lines)} lines {sk.n_roots} roots {sk.n_links} links"
                 )
 
 
@@ -372,11 +384,12 @@ def _reference(cache: str, path: str) -> None:
         d = np.linalg.norm(a[1][:, None] - b[1][None], axis=2)
         return float(max(d.min(axis=1).max(), d.min(axis=0).max()))
 
-    n = same = same_alone = 0
+    n = same = same_alone = bits = bits_alone = 0
     js, errs, errs_alone, dpts = [], [], [], []
     for key, a in base.items():
         b = out.get(key)
         if a is None or b is None:
+            bits += a is None and b is None
             continue
         n += 1
         js.append(np.count_nonzero(a[0] & b[0]) / max(np.count_nonzero(a[0] | b[0]), 1))
@@ -385,6 +398,15 @@ def _reference(cache: str, path: str) -> None:
         same += (a[4] and a[4][0]) == (b[4] and b[4][0])
         alone = skeleton_of(a[1], a[2], a[3])
         same_alone += (a[4] and a[4][0]) == (alone and alone[0])
+        # bit for bit: the object pixels, their points and the skeleton's nodes
+        node_bits = (a[4] is None) == (b[4] is None) and (
+            a[4] is None or (a[4][0] == b[4][0] and np.array_equal(a[4][1], b[4][1]))
+        )
+        bits += bool(np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and node_bits)
+        bits_alone += bool(
+            (a[4] is None) == (alone is None)
+            and (a[4] is None or (a[4][0] == alone[0] and np.array_equal(a[4][1], alone[1])))
+        )
         for e, acc in ((node_err(a[4], b[4]), errs), (node_err(a[4], alone), errs_alone)):
             if e is not None:
                 acc.append(e)
@@ -406,6 +428,10 @@ def _reference(cache: str, path: str) -> None:
     print(
         f"  skeleton on the reference clouds: same topology {same_alone}/{n}; largest node "
         f"shift {mm(errs_alone)} mm"
+    )
+    print(
+        f"  bit for bit (object pixels, points and skeleton nodes): {bits}/{len(base)} frames "
+        f"(the frames without an object included); skeleton alone {bits_alone}/{n}"
     )
 
 
@@ -575,14 +601,28 @@ def main() -> None:
         import numba
 
         t_nb = time.process_time()
-        kern.first_samples(np.ones((4, 4), dtype=bool), 2, 2, 2)  # loads (or compiles) the cache
+        kern.components(2, np.zeros(0, np.int64), np.zeros(0, np.int64))  # loads (or compiles) one
         nb_info = f"numba {numba.__version__} kernels ({time.process_time() - t_nb:.2f} s to load)"
     else:
         nb_info = "numpy only (numba missing or ARTIMODEL_NO_NUMBA=1)"
+    try:
+        import deflate  # noqa: F401
+
+        png_info = "PNG inflate: libdeflate (the deflate package)"
+    except ImportError:
+        try:
+            from artimodel.io.depth_png import _libdeflate
+        except ImportError:  # (an older checkout)
+            _libdeflate = lambda: None  # noqa: E731
+        png_info = (
+            "PNG inflate: libdeflate (the system library, through ctypes)"
+            if _libdeflate() is not None
+            else "PNG inflate: zlib (pip install deflate: ~1.5 ms less per 640 x 480 frame)"
+        )
     print(
         f"anchor: numpy sort of 1e6 floats = {1e3 * anchor:.1f} ms cpu; load average {load:.1f} "
         f"on {os.cpu_count()} cores; BLAS threads {os.environ.get('OPENBLAS_NUM_THREADS')}; "
-        f"{nb_info}"
+        f"{nb_info}; {png_info}"
     )
     sizes = [5000] if args.quick else [5000, 20000, 50000]
     if args.agreement and args.reference:

@@ -24,6 +24,7 @@ __all__ = [
     "fit_plane",
     "fit_line",
     "voxel_downsample",
+    "component_labels",
     "axis_angle_error",
     "line_to_line_distance",
     "point_to_line_distance",
@@ -257,6 +258,36 @@ def voxel_downsample(
     sums = np.column_stack([np.bincount(inverse, weights=c, minlength=nv) for c in cols])
     cent = sums / counts[:, None]
     return (cent, inverse, counts) if return_counts else (cent, inverse)
+
+
+def component_labels(n: int, pairs) -> NDArray[np.int64]:
+    """Connected components of ``n`` items joined by ``pairs`` (union-find; for the few items of
+    a skeleton's nodes or lines, cheaper than a sparse graph and scipy's components).
+
+    Parameters
+    ----------
+    n : int
+    pairs : iterable of (int, int)
+
+    Returns
+    -------
+    labels : ndarray, shape (n,), int
+        0, 1, ... in the order of each component's first item.
+    """
+    parent = list(range(n))
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for a, b in pairs:
+        ra, rb = find(int(a)), find(int(b))
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    order: dict[int, int] = {}
+    return np.array([order.setdefault(find(i), len(order)) for i in range(n)], dtype=np.int64)
 
 
 def axis_angle_error(a: ArrayLike, b: ArrayLike) -> float:

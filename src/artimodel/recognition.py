@@ -104,6 +104,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError, RecognitionError
+from .geometry import component_labels
 from .types import ArticulatedModel, Skeleton
 from .validation import check_points
 
@@ -294,14 +295,7 @@ def _merge_groups(lines: NDArray[np.float64]) -> list[list[int]]:
         Line indices per merged chain (every line in exactly one group).
     """
     n = len(lines)
-    parent = list(range(n))
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
+    joined: list[tuple[int, int]] = []
     if n >= 2:
         flat = lines.reshape(-1, 3)  # end k of line i is row 2 i + k
         close = np.linalg.norm(flat[:, None, :] - flat[None, :, :], axis=2) < MERGE_GAP_M
@@ -324,10 +318,10 @@ def _merge_groups(lines: NDArray[np.float64]) -> list[list[int]]:
             db = lines[j, 1 - b % 2] - lines[j, b % 2]
             na, nb = np.linalg.norm(da), np.linalg.norm(db)
             if na > 1e-9 and nb > 1e-9 and float(da @ db) / (na * nb) <= cos_max:
-                parent[find(i)] = find(j)
+                joined.append((i, j))
     groups: dict[int, list[int]] = {}
-    for i in range(n):
-        groups.setdefault(find(i), []).append(i)
+    for i, g in enumerate(component_labels(n, joined)):
+        groups.setdefault(int(g), []).append(i)
     return list(groups.values())
 
 

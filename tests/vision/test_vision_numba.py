@@ -163,19 +163,13 @@ def test_object_cloud_numba_equals_numpy(monkeypatch, size):
 
 @needs_numba
 @pytest.mark.parametrize("s", [1, 2, 3])
-def test_sample_and_pixel_kernels_equal_numpy(monkeypatch, s):
+def test_back_projection_kernel_equals_numpy(monkeypatch, s):
     rng = np.random.default_rng(s)
     H, W = 47, 61
     valid = rng.random((H, W)) > 0.4
     valid[10:20, 5:30] = False
     Hc, Wc = -(-H // s), -(-W // s)
     cell, rc, cc, sr, sc, nb = org._first_samples(valid, s, Hc, Wc)
-    got = numba_kernels.first_samples(valid, s, Hc, Wc)
-    for x, y in zip((cell, sr, sc, nb), got, strict=True):
-        np.testing.assert_array_equal(x, y)
-    cand_cells = rng.random((Hc, Wc)) > 0.5
-    want = np.flatnonzero(np.repeat(np.repeat(cand_cells, s, 0), s, 1)[:H, :W] & valid)
-    np.testing.assert_array_equal(numba_kernels.candidate_pixels(cand_cells, valid, s), want)
     intr = Intrinsics(W, H, 55.5, 54.3, 30.2, 22.9)
     T = np.eye(4)
     T[:3, :3] = np.array([[0.36, 0.48, -0.8], [-0.8, 0.6, 0.0], [0.48, 0.64, 0.6]])
@@ -263,3 +257,242 @@ def test_interval_counts_numba_equals_numpy(monkeypatch, n_bins):
     np.testing.assert_array_equal(got[True], got[False])
     assert got[False].shape == (n, n_bins) and got[False][-1].max() == 0
     assert 0 < got[False].min(axis=1)[:-1].mean() < got[False].max(axis=1)[:-1].mean()
+
+
+@needs_numba
+@pytest.mark.parametrize("s", [1, 2, 3])
+def test_samples_and_candidate_points_kernels_equal_numpy(monkeypatch, s):
+    """The fused samples pass and the candidate pixels' points are the numpy code's, bit for
+    bit (cells, pixels, depths, world points, weights, index and depth grids)."""
+    rng = np.random.default_rng(10 + s)
+    H, W = 47, 61
+    valid = rng.random((H, W)) > 0.3
+    valid[5:12, 20:40] = False
+    depth = np.where(valid, rng.uniform(0.4, 4.5, (H, W)), 0.0)
+    Hc, Wc = -(-H // s), -(-W // s)
+    intr = Intrinsics(W, H, 55.5, 54.3, 30.2, 22.9)
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.36, 0.48, -0.8], [-0.8, 0.6, 0.0], [0.48, 0.64, 0.6]])
+    T[:3, 3] = (0.3, -1.1, 0.7)
+    fv, vpf = 0.5 * (intr.fx + intr.fy) * 0.01, org.VOXELS_PER_FOOTPRINT
+    got = numba_kernels.samples(
+        valid, depth, s, Hc, Wc, intr.fx, intr.fy, intr.cx, intr.cy, T, fv, vpf
+    )
+    cell, rc, cc, sr, sc, nb = org._first_samples(valid, s, Hc, Wc)
+    monkeypatch.setattr(org, "USE_NUMBA", False)
+    z = depth[sr, sc]
+    P = org._back_project(sr, sc, z, intr, T)
+    w = nb * np.minimum(1.0, vpf * (z / fv) ** 2)
+    idx = np.full(Hc * Wc, -1, dtype=np.int64)
+    idx[cell] = np.arange(len(cell))
+    zc = np.zeros(Hc * Wc)
+    zc[cell] = z
+    for x, y in zip((cell, rc, cc, sr, sc, nb, z, P, w, idx, zc), got, strict=True):
+        np.testing.assert_array_equal(x, y)
+    cand_cells = rng.random((Hc, Wc)) > 0.5
+    pix, i0, j0, PP = numba_kernels.candidate_points(
+        cand_cells, valid, depth, s, intr.fx, intr.fy, intr.cx, intr.cy, T
+    )
+    want = np.flatnonzero(np.repeat(np.repeat(cand_cells, s, 0), s, 1)[:H, :W] & valid)
+    pr, pc = np.divmod(want, W)
+    np.testing.assert_array_equal(pix, want)
+    np.testing.assert_array_equal(i0, pr // s)
+    np.testing.assert_array_equal(j0, pc // s)
+    np.testing.assert_array_equal(PP, org._back_project(pr, pc, depth[pr, pc], intr, T))
+
+
+@needs_numba
+def test_plane_loop_kernels_equal_numpy():
+    rng = np.random.default_rng(4)
+    n = 40000
+    robot_s = rng.random(n) < 0.1
+    P, w = rng.normal(size=(n, 3)), rng.random(n)
+    rc, cc = rng.integers(0, 300, n), rng.integers(0, 300, n)
+    cur, V, Wt, sub = numba_kernels.plane_start(robot_s, P, w, rc, cc)
+    keep = np.flatnonzero(~robot_s)
+    np.testing.assert_array_equal(cur, keep)
+    np.testing.assert_array_equal(V, np.take(P, keep, axis=0))
+    np.testing.assert_array_equal(Wt, np.take(w, keep))
+    np.testing.assert_array_equal(sub, ((rc[keep] | cc[keep]) & 1) == 0)
+    signed = V @ np.array([0.6, 0.0, 0.8]) + 0.1
+    signed[::97] = np.nan  # not on the plane
+    for max_on in (15000, 1000, 7):
+        on, on_idx = numba_kernels.plane_split(signed, 0.5, max_on)
+        want_on = np.abs(signed) <= 0.5
+        want = np.flatnonzero(want_on)
+        if len(want) > max_on:
+            want = want[:: -(-len(want) // max_on)]
+        np.testing.assert_array_equal(on, want_on)
+        np.testing.assert_array_equal(on_idx, want)
+    searchable = rng.random(len(cur)) < 0.3
+    got = numba_kernels.plane_compress(on, cur, Wt, V, searchable, sub)
+    k = ~on
+    want = (cur[k], Wt[k], V[k], searchable[k], sub[k])
+    for x, y in zip(want, got, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@needs_numba
+def test_components_and_fragment_joins_equal_scipy():
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(5)
+    for n in (1, 7, 300):
+        a, b = rng.integers(0, n, 2 * n), rng.integers(0, n, 2 * n)
+        g = coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
+        np.testing.assert_array_equal(
+            numba_kernels.components(n, a, b), connected_components(g, directed=False)[1]
+        )
+    pts = rng.normal(size=(2000, 3)) * (0.5, 0.3, 0.05)
+    frag = rng.integers(0, 150, len(pts))
+    for tol in (0.005, 0.02, 0.06):
+        pairs = cKDTree(pts).query_pairs(tol, output_type="ndarray")
+        fa, fb = frag[pairs[:, 0]], frag[pairs[:, 1]]
+        g = coo_matrix((np.ones(len(fa)), (fa, fb)), shape=(150, 150))
+        want = connected_components(g, directed=False)[1]
+        got = numba_kernels.join_fragments(pts, frag, 150, tol * tol, tol * (1 + 1e-9))
+        np.testing.assert_array_equal(got, want)
+        assert 1 < want.max() < 149 or tol == 0.06  # joins happened, not all of them
+
+
+@needs_numba
+@pytest.mark.parametrize("T", [16, 90])
+def test_argmin_circular_numba_equals_numpy(monkeypatch, T):
+    from artimodel.vision.vector_field import _argmin_circular
+
+    rng = np.random.default_rng(T)
+    count = rng.integers(0, 40, size=(300, T)).astype(float)
+    count[:20] = 5.0  # flat: ties
+    count[20:30] = np.arange(T)[::-1]  # the minimum at the wrap
+    for bins in (1, 3):
+        got = {}
+        for flag in (False, True):
+            monkeypatch.setattr(org, "USE_NUMBA", flag)
+            got[flag] = _argmin_circular(count, bins)
+        np.testing.assert_array_equal(got[True], got[False])
+
+
+def _png(img, filters, n_idat=2):
+    """A 16-bit greyscale PNG of ``img`` with the given per-row filter types, written by hand."""
+    import struct
+    import zlib
+
+    h, w = img.shape
+    be = img.astype(">u2").view(np.uint8).reshape(h, 2 * w).astype(np.int64)
+    rows, prev = [], np.zeros(2 * w, np.int64)
+    for y in range(h):
+        f, cur = filters[y % len(filters)], be[y]
+        a = np.concatenate([[0, 0], cur[:-2]])
+        c = np.concatenate([[0, 0], prev[:-2]])
+        if f == 0:
+            fl = cur
+        elif f == 1:
+            fl = cur - a
+        elif f == 2:
+            fl = cur - prev
+        elif f == 3:
+            fl = cur - ((a + prev) >> 1)
+        else:
+            p = a + prev - c
+            pa, pb, pc = abs(p - a), abs(p - prev), abs(p - c)
+            fl = cur - np.where((pa <= pb) & (pa <= pc), a, np.where(pb <= pc, prev, c))
+        rows.append(bytes([f]) + bytes((fl & 255).astype(np.uint8)))
+        prev = cur
+    z = zlib.compress(b"".join(rows), 6)
+    cuts = np.linspace(0, len(z), n_idat + 1).astype(int)
+
+    def chunk(kind, data):
+        return (
+            struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+        )
+
+    out = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 16, 0, 0, 0, 0))
+    for a0, a1 in zip(cuts[:-1], cuts[1:], strict=True):
+        out += chunk(b"IDAT", z[a0:a1])
+    return out + chunk(b"IEND", b"")
+
+
+@needs_numba
+@pytest.mark.parametrize("shape", [(1, 1), (3, 7), (17, 5), (48, 64)])
+def test_png_decoder_equals_pillow(tmp_path, shape):
+    """The compiled PNG decoder gives Pillow's pixels for every PNG filter type (by hand) and for
+    Pillow's own files; anything it does not handle goes to Pillow."""
+    from PIL import Image
+
+    from artimodel.io import depth_png
+
+    rng = np.random.default_rng(shape[0])
+    noise = rng.integers(0, 65536, size=shape).astype(np.uint16)
+    smooth = (np.cumsum(rng.integers(0, 3, size=shape), axis=1) * 7 + 900).astype(np.uint16)
+    for k, img in enumerate((noise, smooth)):
+        for filters in ([0], [1], [2], [3], [4], [0, 1, 2, 3, 4], [4, 3, 2, 1]):
+            p = tmp_path / f"f{k}{''.join(map(str, filters))}.png"
+            p.write_bytes(_png(img, filters))
+            got = depth_png._decode_gray16(p, None)
+            with Image.open(p) as im:
+                ref = np.array(im).astype(np.uint16)
+            assert got is not None and got.dtype == np.uint16
+            np.testing.assert_array_equal(got, ref)
+            np.testing.assert_array_equal(got, img)
+        for level in (0, 1, 9):
+            p = tmp_path / f"pil{k}{level}.png"
+            Image.fromarray(img).save(p, format="PNG", compress_level=level)
+            np.testing.assert_array_equal(depth_png._decode_gray16(p, None), img)
+            np.testing.assert_array_equal(depth_png.read_depth_png(p), img)
+    # not decoded here (Pillow decides): a wrong size, a damaged CRC, an 8-bit image
+    p = tmp_path / "f0_0.png"
+    p.write_bytes(_png(noise, [0]))
+    assert depth_png._decode_gray16(p, (shape[0] + 1, shape[1])) is None
+    data = bytearray(p.read_bytes())
+    data[40] ^= 0xFF  # inside the first IDAT: its CRC no longer matches
+    p.write_bytes(bytes(data))
+    assert depth_png._decode_gray16(p, None) is None
+    Image.fromarray(noise.astype(np.uint8)).save(tmp_path / "g.png")
+    assert depth_png._decode_gray16(tmp_path / "g.png", None) is None
+
+
+def test_png_reader_falls_back_to_pillow_without_numba(tmp_path, monkeypatch):
+    from artimodel.errors import InputError
+    from artimodel.io import depth_png
+
+    img = (np.arange(35, dtype=np.uint16).reshape(5, 7) * 1000).astype(np.uint16)
+    p = tmp_path / "d.png"
+    p.write_bytes(_png(img, [4, 1]))
+    monkeypatch.setenv("ARTIMODEL_NO_NUMBA", "1")
+    assert depth_png._decode_gray16(p, None) is None
+    np.testing.assert_array_equal(depth_png.read_depth_png(p), img)
+    with pytest.raises(InputError, match=r"Expected 6 x 7 px in .*d\.png .*got 5 x 7"):
+        depth_png.read_depth_png(p, expected_shape=(6, 7))
+    monkeypatch.delenv("ARTIMODEL_NO_NUMBA")
+    with pytest.raises(InputError, match=r"Expected 6 x 7 px in .*d\.png .*got 5 x 7"):
+        depth_png.read_depth_png(p, expected_shape=(6, 7))
+    data = bytearray(p.read_bytes())
+    p.write_bytes(bytes(data[: len(data) - 30]))  # truncated
+    with pytest.raises(InputError, match=r"Cannot read depth PNG"):
+        depth_png.read_depth_png(p)
+
+
+@needs_numba
+def test_png_inflaters_agree(tmp_path, monkeypatch):
+    """libdeflate (the deflate package, when installed) and zlib inflate to the same pixels,
+    and each refuses a stream that does not fill the image."""
+    import sys
+    import zlib
+
+    from artimodel.io import depth_png
+
+    img = (np.random.default_rng(1).integers(0, 4000, size=(33, 21))).astype(np.uint16)
+    p = tmp_path / "d.png"
+    p.write_bytes(_png(img, [1, 2, 4]))
+    raw = zlib.compress(b"\0" * 100)
+    import importlib.util
+
+    libs = ["deflate"] if importlib.util.find_spec("deflate") else []
+    for lib in [*libs, "zlib"]:
+        if lib == "zlib":
+            monkeypatch.setitem(sys.modules, "deflate", None)  # the package: not importable
+        np.testing.assert_array_equal(depth_png._decode_gray16(p, None), img)
+        assert depth_png._inflate(raw, 101) is None and depth_png._inflate(raw, 99) is None
+        assert bytes(depth_png._inflate(raw, 100)) == b"\0" * 100

@@ -62,11 +62,30 @@ clusters 5.7 -> 2.7, full resolution 6.9 -> 4.4), phone_arm 43.9 / 47.4 -> 39.5 
 Compiling the kernels costs ~2.3 s once per machine (``cache=True``: later processes load
 them in ~0.3 s, numba's import included).
 
-Tried and not kept: giving the pixels deep inside the robot's samples their samples' decision
-instead of the per-pixel test. With a reach margin that keeps every decision (the object
-hypothesis needs the kept pixels within ``object_radius_m``) it saved no time on the 360
-cached frames (the test's cost is mostly per call and per link); on the band alone it saved ~20 %
-of the test but lost 264 true object pixels (up to 0.8 % of a grasped cabinet door).
+Second numba round (issue 3's 33 ms goal; every array of the 360 cached frames unchanged bit
+for bit, ``bench_skeleton.py --agreement /tmp/eval_vision_sim --reference PICKLE``, with and
+without numba): the samples, their depths, points, weights and index grids in one pass
+(``samples``; its divisions in simple loops that LLVM vectorises: a loop that also gathers and
+scatters runs them one by one, 4x slower than numpy), the plane loop's bookkeeping
+(``plane_start``, ``plane_split``, ``plane_compress``: the plane's points and the compressed
+arrays in one pass each; the products ``V @ normal`` stay numpy's, their bits are BLAS's), the
+fragments joined through their border samples by a sweep along x and union-find
+(``join_fragments``: scipy's ``query_pairs`` test ``(dx^2 + dy^2) + dz^2 <= r^2`` without its
+KD-tree, sparse matrix and components; ~1.5 ms less on a car-door frame), the candidate pixels
+with their cells and points (``candidate_points``) and the output masks cell by cell. Whole
+frame with the PNG decoder of :mod:`artimodel.io.depth_png` and the vector-field changes, old
+and new code alternating in one process (interleaved, 24 runs, loaded 2-core machine,
+ms CPU min): car_door 40.4 -> 33.5, phone_arm 39.8 -> 32.5, synthetic L 40.2 -> 33.9.
+
+Tried and not kept: computing ``V @ normal`` in the plane loop with numba: OpenBLAS's dgemv on
+this CPU (SkylakeX kernel) rounds as ``fma(v2, n2, fma(v0, n0, v1 n1))`` (found by trying every
+order on 1e5 rows), which numba can reproduce only with an LLVM intrinsic and only for that
+kernel: another CPU's BLAS would differ. Giving the pixels deep inside the robot's samples
+their samples' decision instead of the per-pixel test. With a reach margin that keeps every
+decision (the object hypothesis needs the kept pixels within ``object_radius_m``) it saved no
+time on the 360 cached frames (the test's cost is mostly per call and per link); on the band
+alone it saved ~20 % of the test but lost 264 true object pixels (up to 0.8 % of a grasped
+cabinet door).
 """
 
 from __future__ import annotations
@@ -319,20 +338,30 @@ def _grid_fragments_numpy(img, base, W2, pts, tol2, between, nbs):
 
 def _join_fragments(img, base, W2, pts, frag, n_frag, nbs, border_tol):
     """The clusters of :func:`_grid_clusters`: fragments joined through their border samples
-    closer than ``border_tol``, shape (n,) labels."""
+    closer than ``border_tol``, shape (n,) labels (numba: the border samples' pairs by a sweep
+    along x instead of a KD-tree, the joins by union-find instead of a sparse graph; the same
+    labels)."""
     n = len(base)
     kern = get_kernels() if USE_NUMBA else None
     if kern is not None:
-        bi = kern.fragment_border(img, base, W2, np.ascontiguousarray(frag, dtype=np.int64))
-    else:
-        border = np.zeros(n, dtype=bool)
-        for dr, dc in ((0, 1), (1, -1), (1, 0), (1, 1), (0, -1), (-1, 1), (-1, 0), (-1, -1)):
-            nb = nbs.get((dr, dc))
-            if nb is None:
-                nb = np.take(img, base + (dr * W2 + dc))
-            ok = nb >= 0
-            border |= ~ok | (np.take(frag, np.where(ok, nb, 0)) != frag)
-        bi = np.flatnonzero(border)
+        frag = np.ascontiguousarray(frag, dtype=np.int64)
+        bi = kern.fragment_border(img, base, W2, frag)
+        comp = kern.join_fragments(
+            np.take(pts, bi, axis=0),
+            np.take(frag, bi),
+            int(n_frag),
+            border_tol * border_tol,
+            border_tol * (1.0 + 1e-9),
+        )
+        return np.take(comp, frag)
+    border = np.zeros(n, dtype=bool)
+    for dr, dc in ((0, 1), (1, -1), (1, 0), (1, 1), (0, -1), (-1, 1), (-1, 0), (-1, -1)):
+        nb = nbs.get((dr, dc))
+        if nb is None:
+            nb = np.take(img, base + (dr * W2 + dc))
+        ok = nb >= 0
+        border |= ~ok | (np.take(frag, np.where(ok, nb, 0)) != frag)
+    bi = np.flatnonzero(border)
     tree = cKDTree(np.take(pts, bi, axis=0), balanced_tree=False, compact_nodes=False)
     pairs = tree.query_pairs(border_tol, output_type="ndarray")
     fa, fb = frag[bi[pairs[:, 0]]], frag[bi[pairs[:, 1]]]
@@ -439,27 +468,44 @@ def object_cloud_organised(
     # sparse returns (a noisy or grazing surface) keep their samples as they keep their voxels
     Hc, Wc = -(-H // s), -(-W // s)
     kern = get_kernels() if USE_NUMBA else None
+    depth_flat, valid_flat = depth.reshape(-1), valid.reshape(-1)
+    f = 0.5 * (intr.fx + intr.fy)
+    zc = None
     if kern is not None:
-        cell, sr, sc, nb_s = kern.first_samples(valid, s, Hc, Wc)
-        rc, cc = np.divmod(cell, Wc)
+        # the lines below in one compiled pass (the same operations)
+        cell, rc, cc, sr, sc, nb_s, z, P, w, idx_flat, zc = kern.samples(
+            valid,
+            depth,
+            s,
+            Hc,
+            Wc,
+            float(intr.fx),
+            float(intr.fy),
+            float(intr.cx),
+            float(intr.cy),
+            np.ascontiguousarray(T, dtype=np.float64),
+            f * params.voxel_m,
+            VOXELS_PER_FOOTPRINT,
+        )
+        idx_img = idx_flat.reshape(Hc, Wc)
+        n_s = len(P)
     else:
         cell, rc, cc, sr, sc, nb_s = _first_samples(valid, s, Hc, Wc)
-    depth_flat, valid_flat = depth.reshape(-1), valid.reshape(-1)
-    z = np.take(depth_flat, sr * W + sc)
-    P = _back_project(sr, sc, z, intr, T)
-    n_s = len(P)
-    f = 0.5 * (intr.fx + intr.fy)
-    # voxels a sample stands for: its pixels' footprint, at most one voxel per pixel
-    w = nb_s * np.minimum(1.0, VOXELS_PER_FOOTPRINT * (z / (f * params.voxel_m)) ** 2)
-    idx_img = np.full((Hc, Wc), -1, dtype=np.int64)
-    idx_img.reshape(-1)[cell] = np.arange(n_s)
+        z = np.take(depth_flat, sr * W + sc)
+        P = _back_project(sr, sc, z, intr, T)
+        n_s = len(P)
+        # voxels a sample stands for: its pixels' footprint, at most one voxel per pixel
+        w = nb_s * np.minimum(1.0, VOXELS_PER_FOOTPRINT * (z / (f * params.voxel_m)) ** 2)
+        idx_img = np.full((Hc, Wc), -1, dtype=np.int64)
+        idx_img.reshape(-1)[cell] = np.arange(n_s)
     t1 = time.process_time()
     timings["voxels"] = t1 - t0
     # --- self-filter on the samples ----------------------------------------------------------
     robot_s = np.zeros(n_s, dtype=bool)
     if robot is not None:
-        zc = np.zeros(Hc * Wc)
-        zc[cell] = z
+        if zc is None:
+            zc = np.zeros(Hc * Wc)
+            zc[cell] = z
         zc = zc.reshape(Hc, Wc)
         cand = np.flatnonzero(np.take(_robot_candidates(robot, T, intr, zc, s).reshape(-1), cell))
         robot_s[cand] = _robot_samples(cand, rc, cc, P, (Hc, Wc), robot, params.robot, vp)
@@ -478,10 +524,14 @@ def object_cloud_organised(
     base_normal = None
     # RANSAC draws, scores and refits on every other sample (stride 2 s); the removal and the
     # patch widths use all of them
-    cur = np.flatnonzero(~robot_s)
-    # (np.take / np.compress: numpy's fancy and boolean indexing of (n, 3) arrays is 4-5x slower)
-    V, Wt = np.take(P, cur, axis=0), np.take(w, cur)
-    sub = ((np.take(rc, cur) | np.take(cc, cur)) & 1) == 0
+    if kern is not None:  # the numpy lines below in one pass (copies and bit operations)
+        cur, V, Wt, sub = kern.plane_start(robot_s, P, w, rc, cc)
+    else:
+        cur = np.flatnonzero(~robot_s)
+        # (np.take / np.compress: numpy's fancy and boolean indexing of (n, 3) arrays is 4-5x
+        # slower)
+        V, Wt = np.take(P, cur, axis=0), np.take(w, cur)
+        sub = ((np.take(rc, cur) | np.take(cc, cur)) & 1) == 0
     searchable = sub.copy()
     robot_idx = np.flatnonzero(robot_s)
     RV = P[robot_idx]
@@ -504,11 +554,14 @@ def object_cloud_organised(
         n_in = float(Ws @ inl) * scale
         if n_in < need:
             break
-        signed = V @ normal + off
-        on_plane = np.abs(signed) <= params.plane_distance_m
-        on_idx = np.flatnonzero(on_plane)
-        if len(on_idx) > 15000:
-            on_idx = on_idx[:: -(-len(on_idx) // 15000)]
+        signed = V @ normal + off  # (a BLAS product: kept in numpy, its bits are BLAS's)
+        if kern is not None:
+            on_plane, on_idx = kern.plane_split(signed, params.plane_distance_m, 15000)
+        else:
+            on_plane = np.abs(signed) <= params.plane_distance_m
+            on_idx = np.flatnonzero(on_plane)
+            if len(on_idx) > 15000:
+                on_idx = on_idx[:: -(-len(on_idx) // 15000)]
         extent = _patch_extent(
             np.take(V, on_idx, axis=0), max(0.05, 2 * params.cluster_tolerance_m), normal, reach=s
         )
@@ -516,10 +569,15 @@ def object_cloud_organised(
         reason = _background_reason(extent, horizontal, on_plane, signed, normal @ up, params, Wt)
         removed = bool(reason)
         if removed:
-            keep_c = ~on_plane
-            cur, Wt = np.compress(keep_c, cur), np.compress(keep_c, Wt)
-            V = np.compress(keep_c, V, axis=0)
-            searchable, sub = np.compress(keep_c, searchable), np.compress(keep_c, sub)
+            if kern is not None:
+                cur, Wt, V, searchable, sub = kern.plane_compress(
+                    on_plane, cur, Wt, V, searchable, sub
+                )
+            else:
+                keep_c = ~on_plane
+                cur, Wt = np.compress(keep_c, cur), np.compress(keep_c, Wt)
+                V = np.compress(keep_c, V, axis=0)
+                searchable, sub = np.compress(keep_c, searchable), np.compress(keep_c, sub)
             if len(RV):
                 bridge_ok &= np.abs(RV @ normal + off) > params.plane_distance_m
             if horizontal and base_normal is None:
@@ -604,15 +662,25 @@ def object_cloud_organised(
     full[:-1, :-1] = keep_img[:-1, :-1] & keep_img[1:, :-1] & keep_img[:-1, 1:] & keep_img[1:, 1:]
     # the candidates' valid pixels in row-major order (so the object's points come out in the
     # order of input_mask without a sort): the candidate cells blown up to pixels
-    if kern is not None:
-        pix = kern.candidate_pixels(cand_cells, valid, s)
+    if kern is not None:  # the numpy lines below in one call (the same operations)
+        pix, i0, j0, PP = kern.candidate_points(
+            cand_cells,
+            valid,
+            depth,
+            s,
+            float(intr.fx),
+            float(intr.fy),
+            float(intr.cx),
+            float(intr.cy),
+            np.ascontiguousarray(T, dtype=np.float64),
+        )
     else:
         cand_pix = np.repeat(np.repeat(cand_cells, s, axis=0), s, axis=1)[:H, :W]
         cand_pix &= valid
         pix = np.flatnonzero(cand_pix)  # flat pixel index, increasing
-    pr, pc = np.divmod(pix, W)
-    i0, j0 = pr // s, pc // s
-    PP = _back_project(pr, pc, np.take(depth_flat, pix), intr, T)
+        pr, pc = np.divmod(pix, W)
+        i0, j0 = pr // s, pc // s
+        PP = _back_project(pr, pc, np.take(depth_flat, pix), intr, T)
     t5 = time.process_time()
     timings["full.candidates"] = t5 - t4
     idx_flat = idx_img.reshape(-1)
@@ -622,7 +690,7 @@ def object_cloud_organised(
         )
     else:
         # interior (all 4 samples kept): kept when within cluster_tolerance_m of its first sample
-        obj_pix = np.zeros(len(pr), dtype=bool)
+        obj_pix = np.zeros(len(pix), dtype=bool)
         inner = np.flatnonzero(np.take(full.reshape(-1), i0 * Wc + j0))
         dd = np.take(PP, inner, axis=0) - np.take(
             P, np.take(idx_flat, np.take(i0, inner) * Wc + np.take(j0, inner)), axis=0
@@ -632,8 +700,8 @@ def object_cloud_organised(
         # the others: the nearest (3-D) of the 4 samples around, else of the 12 around those,
         # decides (the pixel's voxel), when within cluster_tolerance_m
         rest = np.flatnonzero(~obj_pix)
-        best_d2 = np.full(len(pr), np.inf)
-        best_k = np.full(len(pr), -1, dtype=np.int64)
+        best_d2 = np.full(len(pix), np.inf)
+        best_k = np.full(len(pix), -1, dtype=np.int64)
 
         def nearest(sel, offsets):
             Ps = np.take(PP, sel, axis=0)
@@ -671,7 +739,7 @@ def object_cloud_organised(
     if robot is not None and robot_s.any():
         near_rob = _shift_or(_dilate(robot_img))
         test = np.flatnonzero(np.take(near_rob.reshape(-1), i0 * Wc + j0))
-        rob_pix = np.zeros(len(pr), dtype=bool)
+        rob_pix = np.zeros(len(pix), dtype=bool)
         if len(test):
             rob_pix[test] = robot_point_mask(np.take(PP, test, axis=0), robot, params.robot, vp)
         obj_pix &= ~rob_pix
@@ -696,7 +764,8 @@ def object_cloud_organised(
     else:
         robot_full = np.repeat(np.repeat(robot_img, s, axis=0), s, axis=1)[:H, :W]
         if test is not None and len(test):
-            robot_full[np.take(pr, test), np.take(pc, test)] = np.take(rob_pix, test)
+            pr_t, pc_t = np.divmod(np.take(pix, test), W)
+            robot_full[pr_t, pc_t] = np.take(rob_pix, test)
         obj_full = np.zeros(H * W, dtype=bool)
         obj_full[np.take(pix, obj_sel)] = True
         input_mask = np.compress(valid_flat, obj_full)

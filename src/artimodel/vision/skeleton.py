@@ -23,6 +23,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from ..errors import InputError, VisionError
+from ..geometry import component_labels
 from ..types import Skeleton
 from ..validation import check_points
 from ._threads import single_blas_thread
@@ -226,10 +227,11 @@ def _skeletal_points(vf: VectorField, params: SkeletonParams, tree: cKDTree) -> 
         nb = Neighbours.query(cKDTree(sup), sup, vf.ball_m, 128, seeds=W)
     D = nb.offsets  # seeds -> support (working cloud), one row per pair
     inside = np.abs(np.einsum("ij,ij->i", D, np.take(v, nb.rows, axis=0))) <= d
+    # offsets and count of the in-plane pairs: [D, 1] * inside, built in place
     X = np.empty((len(D), 4))
-    X[:, :3] = D
-    X[:, 3] = 1.0
-    sums = nb.row_sum(X * inside[:, None])  # offsets and count of the in-plane pairs
+    np.multiply(D, inside[:, None], out=X[:, :3])
+    X[:, 3] = inside
+    sums = nb.row_sum(X)
     return W + sums[:, :3] / np.maximum(sums[:, 3], 1)[:, None]
 
 
@@ -240,15 +242,27 @@ def _cluster_field(vf: VectorField, params: SkeletonParams, tree: cKDTree) -> ND
     pairs = tree.query_pairs(link, output_type="ndarray")
     ok = coh >= params.min_coherence
     if len(pairs):
-        cos = np.abs(np.einsum("ij,ij->i", v[pairs[:, 0]], v[pairs[:, 1]]))
+        # (np.take / np.compress: fancy and boolean indexing cost several times more)
+        p0, p1 = pairs[:, 0], pairs[:, 1]
+        cos = np.abs(np.einsum("ij,ij->i", np.take(v, p0, axis=0), np.take(v, p1, axis=0)))
         keep = (
             (cos >= np.cos(np.radians(params.cluster_angle_deg)))
-            & ok[pairs[:, 0]]
-            & ok[pairs[:, 1]]
+            & np.take(ok, p0)
+            & np.take(ok, p1)
         )
-        pairs = pairs[keep]
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, lab = connected_components(g, directed=False)
+        pairs = np.compress(keep, pairs, axis=0)
+    from .organised import USE_NUMBA, get_kernels
+
+    kern = get_kernels() if USE_NUMBA else None
+    if kern is not None:  # union-find: the same labels, without building a sparse matrix
+        lab = kern.components(
+            n,
+            np.ascontiguousarray(pairs[:, 0], dtype=np.int64),
+            np.ascontiguousarray(pairs[:, 1], dtype=np.int64),
+        )
+    else:
+        g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        _, lab = connected_components(g, directed=False)
     lab = np.where(ok, lab, -1)
     if not ok.any():
         return lab.astype(np.int64)
@@ -416,7 +430,7 @@ def extract_skeleton(
     r = vf.scale.radius_m
     h = vf.spacing_m
     plate = vf.scale.plane_like
-    tree = cKDTree(W)
+    tree = vf.tree if vf.tree is not None else cKDTree(W)  # (the field's tree of W)
     skel = _skeletal_points(vf, params, tree)
     labels = _cluster_field(vf, params, tree)
     t2 = time.perf_counter()
@@ -595,10 +609,4 @@ def _merge_nodes(pos: NDArray[np.float64], dist: float, kinds: list[str]) -> NDA
     pairs = (
         cKDTree(pos).query_pairs(dist, output_type="ndarray") if n > 1 else np.zeros((0, 2), int)
     )
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, lab = connected_components(g, directed=False)
-    order = {}
-    out = np.empty(n, dtype=np.int64)
-    for i, lb in enumerate(lab):
-        out[i] = order.setdefault(int(lb), len(order))
-    return out
+    return component_labels(n, pairs.tolist())

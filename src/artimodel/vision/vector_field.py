@@ -27,6 +27,11 @@ results unchanged from the padded k-nearest version (``bench_skeleton.py --agree
 panels; the plate's line follows its axis) and its PCA normals are computed on first access, not
 in :func:`compute_vector_field`: ~4 ms less per car-door frame, the same values when read.
 
+Later (issue 3's 33 ms goal, results unchanged bit for bit): the working cloud ranks its voxel
+keys by a prefix count over their dense range instead of ``np.unique``'s sort, the interval
+counts and the smoothed count's minimum run as numba kernels around numpy's ``arctan2``, and
+the neighbour pairs' k-th distance is found by a partition instead of a sort.
+
 ``method="rosa"`` is the alternative estimator (Tagliasacchi et al. 2009): the least-represented
 direction of the neighbours' surface normals. It is fast and exact on tubes but undefined on a
 plate (all normals are parallel), which is why the paper's cutting plane exists.
@@ -237,6 +242,8 @@ class VectorField:
     support_spacing_m : float
     timings : dict of str to float
         Seconds per step.
+    tree : cKDTree or None
+        KD-tree of ``points`` (built for the field, reused by the skeleton).
     """
 
     points: NDArray[np.float64]
@@ -254,6 +261,7 @@ class VectorField:
     support: NDArray[np.float64] | None = None
     support_spacing_m: float = 0.0
     timings: dict = field(default_factory=dict)
+    tree: cKDTree | None = field(default=None, repr=False)
 
     def __getattribute__(self, name: str):
         # ``normals`` / ``directions`` may be deferred (plates: shown, never used by the
@@ -528,7 +536,17 @@ def working_cloud(
         keys3 -= keys3.min(axis=0)
         dims = keys3.max(axis=0) + 1
         key = (keys3[:, 0] * dims[1] + keys3[:, 1]) * dims[2] + keys3[:, 2]
-        _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        n_keys = int(dims[0]) * int(dims[1]) * int(dims[2])
+        if n_keys <= 4 * len(key) + 4096:
+            # a dense key range (the usual case: a voxel grid over the object): the occupied
+            # keys' ranks by a prefix count instead of np.unique's sort; the same inverse and
+            # counts
+            occ = np.zeros(n_keys, dtype=bool)
+            occ[key] = True
+            inverse = np.take(np.cumsum(occ) - 1, key)
+            counts = np.bincount(inverse)
+        else:
+            _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
         if len(counts) <= max_points:
             inverse = inverse.reshape(-1)
             w = (
@@ -670,7 +688,7 @@ class Neighbours:
         dist, idx = self.tree.query(self.seeds, k=k, distance_upper_bound=self.radius_m, workers=1)
         valid = np.isfinite(np.atleast_2d(dist.T).T)
         idx = np.where(valid, np.atleast_2d(idx.T).T, 0)
-        D = data[idx] - self.seeds[:, None, :]
+        D = np.take(data, idx, axis=0) - self.seeds[:, None, :]
         w = valid.astype(np.float64)[..., None]
         cnt = np.maximum(w.sum(axis=1), 1.0)
         D = (D - (D * w).sum(axis=1, keepdims=True) / cnt[:, None]) * w
@@ -682,7 +700,8 @@ def _tensor_sum(nb: Neighbours, w: NDArray[np.float64], v: NDArray[np.float64]) 
     """sum_j w_j v_j v_j^T over each seed's pairs, shape (n_seeds, 3, 3); v shape (n_pairs, 3)."""
     iu, ju = np.triu_indices(3)
     wv = v * w[:, None]
-    sums = nb.row_sum(wv[:, iu] * v[:, ju])  # (n_seeds, 6): one segmented sum
+    # (n_seeds, 6): one segmented sum (np.take of the columns: fancy indexing costs ~3x more)
+    sums = nb.row_sum(np.take(wv, iu, axis=1) * np.take(v, ju, axis=1))
     M = np.empty((nb.n_seeds, 3, 3))
     M[:, iu, ju] = sums
     M[:, ju, iu] = sums
@@ -761,6 +780,20 @@ def _interval_counts(a, b, rows, n: int, d_c: float, n_bins: int) -> NDArray[np.
     step = np.pi / T
     # (np.hypot, np.arcsin and boolean indexing cost several times more than sqrt, arctan2 and
     # np.compress; the results are the same to the last bits)
+    from . import organised as _org  # (the numba kernels, when importable)
+
+    kern = _org.get_kernels() if _org.USE_NUMBA else None
+    if kern is not None:
+        # the lines below but the two arctan2 (numpy's own, vectorised) in two compiled passes
+        a_p, b_p, rows_p, s_p, rows_full = kern.split_pairs(
+            np.ascontiguousarray(a, dtype=np.float64),
+            np.ascontiguousarray(b, dtype=np.float64),
+            np.ascontiguousarray(rows, dtype=np.int64),
+            d_c * d_c,
+        )
+        return kern.interval_counts_from_angles(
+            np.arctan2(b_p, a_p), np.arctan2(d_c, s_p), rows_p, rows_full, n, T, step
+        )
     rho2 = a * a + b * b
     full = rho2 <= d_c * d_c  # within d_c of every plane through the point
     part = ~full
@@ -775,13 +808,6 @@ def _interval_counts(a, b, rows, n: int, d_c: float, n_bins: int) -> NDArray[np.
     # (b + 0.5) step lies in [centre - half, centre + half]
     lo = np.ceil((centre - half) / step - 0.5).astype(np.int64)
     hi = np.floor((centre + half) / step - 0.5).astype(np.int64)
-    from . import organised as _org  # (the numba kernels, when importable)
-
-    kern = _org.get_kernels() if _org.USE_NUMBA else None
-    if kern is not None:
-        return kern.interval_counts(
-            rows_p.astype(np.int64), lo, hi, np.compress(full, rows).astype(np.int64), n, T
-        )
     ok = hi >= lo
     rows_ok = np.compress(ok, rows_p)
     lo, hi = np.compress(ok, lo), np.compress(ok, hi)
@@ -810,6 +836,11 @@ def _argmin_circular(count: NDArray[np.float64], smooth_bins: int) -> NDArray[np
             float
         )
         w /= w.sum()
+        from . import organised as _org  # (the numba kernels, when importable)
+
+        kern = _org.get_kernels() if _org.USE_NUMBA else None
+        if kern is not None:
+            return kern.argmin_circular(np.ascontiguousarray(count, dtype=np.float64), w, step)
         pad = np.concatenate(
             [count[:, -smooth_bins - 1 :], count, count[:, : smooth_bins + 1]], axis=1
         )
@@ -861,7 +892,10 @@ def _plate_candidates(
 
 
 def plate_axis(
-    points: NDArray[np.float64], scale: ObjectScale, params: FieldParams
+    points: NDArray[np.float64],
+    scale: ObjectScale,
+    params: FieldParams,
+    tree: cKDTree | None = None,
 ) -> NDArray[np.float64]:
     """A plate's field direction: the normal of the min-inlier cutting plane through the plate's
     centre, the neighbourhood being the whole plate (the thinnest cross-section through the
@@ -877,7 +911,8 @@ def plate_axis(
     axis : ndarray, shape (3,)
     """
     # the band must hold several voxel rows or the count aliases with the voxel grid
-    nn, _ = cKDTree(points).query(points[:: max(1, len(points) // 200)], k=2, workers=1)
+    tree = tree if tree is not None else cKDTree(points)  # (``points``' KD-tree, when built)
+    nn, _ = tree.query(points[:: max(1, len(points) // 200)], k=2, workers=1)
     d_c = max(params.plate_cut_fraction * scale.radius_m, 2.5 * float(np.median(nn[:, 1])))
     rng = np.random.default_rng(params.random_state)
     v = _plate_candidates(scale, params, rng)
@@ -1219,7 +1254,7 @@ def compute_vector_field(
         sm = np.broadcast_to(axis, W.shape).copy()
         coh = np.ones(len(W))
     elif scale.plane_like and params.method == "cutting_plane":
-        axis = plate_axis(W, scale, params)
+        axis = plate_axis(W, scale, params, tree)
         if base_normal is not None:
             axis = align_plate_axis(axis, scale.frame[2], np.asarray(base_normal, float))
         sm = np.broadcast_to(axis, W.shape).copy()
@@ -1260,4 +1295,5 @@ def compute_vector_field(
         support_spacing_m=spacing,
         neighbours=nb,
         timings=tm,
+        tree=tree_s,
     )
