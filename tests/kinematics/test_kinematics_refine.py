@@ -141,6 +141,29 @@ def test_frames_without_points_get_nan_states():
     assert math.degrees(axis_angle_error(joints[0].axis, truth.axis)) < 0.5
 
 
+def test_a_frame_showing_something_else_is_left_out():
+    """One frame segmented the floor (far more points over twice the object's size): it must
+    neither become the reference frame (the most points) nor stop the refinement."""
+    clouds, states, truth = _tilted_door_frames(seed=6, n_frames=10)
+    rng = np.random.default_rng(6)
+    floor = np.column_stack(
+        [rng.uniform(-0.5, 1.5, 20000), rng.uniform(-1.5, 0.5, 20000), rng.normal(0, 0.002, 20000)]
+    )
+    clouds[5] = floor
+    joints, fs, info = refine_joints_from_clouds(
+        [_coarse_from(truth, 10.0)], clouds, return_info=True
+    )
+    assert info.refined, info.reason
+    assert info.reference_frame != 5
+    assert np.isnan(fs[5, 0]) and np.isfinite(np.delete(fs[:, 0], 5)).all()
+    assert math.degrees(axis_angle_error(joints[0].axis, truth.axis)) < 0.5
+    assert line_to_line_distance(joints[0].axis, joints[0].origin, truth.axis, truth.origin) < 0.005
+    sign = 1.0 if joints[0].axis @ truth.axis > 0 else -1.0
+    ok = np.isfinite(fs[:, 0])
+    err = np.degrees(np.abs(sign * fs[ok, 0] - (states[ok] - states[0])))
+    assert np.median(err) < 0.5
+
+
 def test_chain_is_returned_unchanged_unless_single_joint():
     clouds, _states, truth = _tilted_door_frames(seed=4, n_frames=8)
     j0 = _coarse_from(truth, 15.0)
@@ -153,9 +176,19 @@ def test_chain_is_returned_unchanged_unless_single_joint():
     assert not info.refined and "chains are not refined" in info.reason
     assert joints[0] is j0 and joints[1] is j1 and fs.shape == (8, 2)
     # as a chain: one rigid link, no child motion to refine the second joint on
-    joints, fs, info = refine_joints_from_clouds([j0, j1], clouds, fs_in, return_info=True)
+    joints, fs, info = refine_joints_from_clouds(
+        [j0, j1], clouds, fs_in, return_info=True, chain_fallback=False
+    )
     assert not info.refined and "chain" in info.reason
     assert joints[0] is j0 and joints[1] is j1 and fs is not None and fs.shape == (8, 2)
+    # by default the failed chain falls back to one joint: the clouds show one moving link
+    joints, fs, info = refine_joints_from_clouds([j0, j1], clouds, fs_in, return_info=True)
+    assert info.refined, info.reason
+    assert "chain" in info.chain_failed and info.chain == []
+    assert len(joints) == 1 and fs.shape == (8, 1) and joints[0].name == j0.name
+    assert joints[0].parent == -1
+    assert math.degrees(axis_angle_error(joints[0].axis, truth.axis)) < 0.5
+    assert line_to_line_distance(joints[0].axis, joints[0].origin, truth.axis, truth.origin) < 0.01
     joints, fs = refine_joints_from_clouds([j0, j1], clouds, fs_in, single_joint=True)
     assert len(joints) == 1 and fs.shape == (8, 1)
     assert math.degrees(axis_angle_error(joints[0].axis, truth.axis)) < 0.5
@@ -205,7 +238,9 @@ def test_simulated_car_door_from_depth_frames(tmp_path):
     joints, fs = refine_joints_from_clouds([coarse], clouds)
     (j,) = joints
     assert j.type is JointType.REVOLUTE
-    # measured 0.15 deg / 4.8 mm / states 0.05 deg (Kinect noise; 0.02 deg / 0.1 mm noise-free)
+    # measured 0.15 deg / 2.8 mm (Kinect noise; 0.02 deg / 0.1 mm noise-free); the position is
+    # the plate's weakly observed direction (module docstring): over random_state 0-5 it spreads
+    # from 0.5 to 50 mm (median 8 mm), the axis direction 0.07 to 0.67 deg
     assert math.degrees(axis_angle_error(j.axis, truth.axis)) < 1.0
     assert line_to_line_distance(j.axis, j.origin, truth.axis, truth.origin) < 0.01
     gt = rec.ground_truth.frame_states[:, 0]

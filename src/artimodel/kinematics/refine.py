@@ -59,6 +59,17 @@ ones at 0 to 15), and the Kinect noise then decides: cabinet door 3 to 13 mm, di
 space sampling of the reference points (handle, edges) and symmetric correspondences each fixed
 some seeds and broke others; they are not used.
 
+Whether a frame sees the link's other face is judged on the joint refined as one face (stage 3
+without the view point), not on the stage 2 states: a poorly tracked link (the
+Microwave_7236's door, whose opening reveals the oven's inside, states 20 to 50 degrees off after
+stage 2) seemed to see its other side, and the fitted thickness (80 to 100 mm) took the axis 20
+to 230 mm off. The one-face pass draws its points from its own generator, so that the refinement
+with the other face, when a frame sees it, draws what it drew before.
+
+**Frames that show something else** (a frame whose cloud is much larger than the others',
+``MAX_DIAG_RATIO``: the floor segmented instead of the object) are left out, and **a chain that
+the clouds do not show** (``chain_fallback``) is refined as one joint.
+
 **Axis position of a plate, even without the other face.** A flat link's points constrain its
 axis position through the planes it sweeps: moving the axis by d changes the plane at state t by
 (n(t) - n(0)) . d, and over a sweep of T those chord directions fan out by only T / 2, so d along
@@ -158,6 +169,15 @@ MAX_THICKNESS_M = 0.1
 #: (2 voxels for a prismatic root) of a frame where a child link moves.
 CHILD_ROOT_TOL_DEG = 3.0
 
+#: A frame whose cloud's bounding-box diagonal exceeds this multiple of the median diagonal over
+#: the frames holds something else than the object (measured once: cabinet door seed 2, one
+#: frame segmented the floor, 83k points over 2.1 m against 2k to 30k points over 0.9 to 1.25 m
+#: in the others); it is left out (NaN state). It had been taken as the reference frame (the
+#: most points), no point of the floor found a match in the other frames, and the joint was not
+#: refined at all (0.67 deg / 84 mm). Opening a door changes the diagonal by far less (the
+#: simulated doors: at most 1.4 times the median).
+MAX_DIAG_RATIO = 1.5
+
 
 @dataclass
 class RefineInfo:
@@ -189,6 +209,9 @@ class RefineInfo:
     chain_fraction : ndarray, shape (n_frames,)
         For a chain: share of the previous frame's moving points that one rigid motion moves
         onto frame k (NaN for the first usable frame and unusable ones); the rigid-step test.
+    chain_failed : str
+        Why the chain refinement failed when the moving part was then refined as one joint
+        (``chain_fallback``); empty otherwise.
     thickness_m : float
         With ``view_point``: the fitted distance from the reference face to the face behind it
         (0 when no frame sees the link's other face); NaN without ``view_point`` or for a chain.
@@ -207,6 +230,7 @@ class RefineInfo:
     chain: list[RefineInfo] = field(default_factory=list)
     chain_fraction: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     thickness_m: float = math.nan
+    chain_failed: str = ""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1132,6 +1156,7 @@ def refine_joints_from_clouds(
     refine_chains: bool = True,
     chain_joints: int | None = None,
     view_point: ArrayLike | None = None,
+    chain_fallback: bool = True,
 ) -> tuple[list[Joint], NDArray[np.float64]] | tuple[list[Joint], NDArray[np.float64], RefineInfo]:
     """Refine a coarse (node-trace) joint on the per-frame object clouds.
 
@@ -1181,6 +1206,15 @@ def refine_joints_from_clouds(
         are left out. Without it (the former behaviour) every point is matched to the nearest
         surface, which registers a door's front face onto its back face and moves the axis by
         up to a thickness (measured: 20 to 45 mm on the simulated cabinet door and dishwasher).
+
+    chain_fallback : bool
+        When the chain refinement fails (the clouds show no chain: no run of frames where the
+        links move rigidly together, or too few points follow the root's motion), refine the
+        moving part as one joint (``single_joint=True``); the result then holds one joint and
+        ``info.chain_failed`` says why. False returns the coarse chain unchanged (the former
+        behaviour). Measured on the standard evaluation's recordings: Microwave_7236 seed 1,
+        whose skeleton line flips across the object as the door opens (two trace joints),
+        32.6 deg / 358 mm -> 0.25 deg / 1.5 mm; the phone arm's chains all refine as chains.
 
     Returns
     -------
@@ -1258,6 +1292,13 @@ def refine_joints_from_clouds(
         return done(joints, fs_in)
     rng = np.random.default_rng(random_state)
     diags = [float(np.linalg.norm(np.ptp(cl[k], axis=0))) for k in usable]
+    # a frame much larger than the others shows something else (MAX_DIAG_RATIO)
+    usable = [
+        k for k, d in zip(usable, diags, strict=True) if d <= MAX_DIAG_RATIO * np.median(diags)
+    ]
+    if len(usable) < 3:
+        info.reason = f"only {len(usable)} frames with a plausible object cloud (need 3)"
+        return done(joints, fs_in)
     voxel = voxel_m if voxel_m is not None else max(float(np.median(diags)) / 120.0, 0.003)
     info.voxel_m = voxel
     tau = 3.0 * voxel
@@ -1284,8 +1325,20 @@ def refine_joints_from_clouds(
         )
         cs = fs_in if fs_in.shape[1] == n_chain else None
         res = _refine_chain(chain_in, cl, frames, usable, voxel, info, kw, rng, max_points, cs)
-        if res is None:
+        if res is None and not chain_fallback:
             return done(joints, fs_in)
+    if want_chain and res is None:
+        # the clouds show no chain where the node traces put one (a skeleton whose line flips
+        # across a microwave as its door opens gave two joints): the moving part refined as one
+        # joint, as with single_joint=True
+        info.chain_failed = info.reason
+        info.reason = ""
+        info.chain = []
+        info.chain_fraction = np.zeros(0)
+        info.poses = np.full((K, 4, 4), np.nan)
+        rng = np.random.default_rng(random_state)  # the same subsample as a one-joint call
+        want_chain = False
+    if want_chain:
         before = [j.type.value for j in joints]
         after = [j.type.value for j in res[0][: len(joints)]]
         if after != before:
@@ -1311,11 +1364,13 @@ def refine_joints_from_clouds(
 
     raw_tree = cKDTree(cl[ref])
 
-    def pick(mask: NDArray) -> NDArray:
+    def pick(mask: NDArray, n_max: int = max_points, pool=None, gen=None) -> NDArray:
+        pool = ref_pts if pool is None else pool
+        gen = rng if gen is None else gen
         idx = np.flatnonzero(mask)
-        if len(idx) > max_points:
-            idx = rng.choice(idx, max_points, replace=False)
-        return ref_pts[idx]
+        if len(idx) > n_max:
+            idx = gen.choice(idx, n_max, replace=False)
+        return pool[idx]
 
     src = pick(mov)
     static = ref_pts[~mov]
@@ -1331,91 +1386,127 @@ def refine_joints_from_clouds(
     n_tgt = np.array([len(targets[k].pts) for k in usable])
     n_ref = len(targets[ref].pts)
     small = {k for k, n in zip(usable, n_tgt, strict=True) if n < 0.25 * n_ref and k != ref}
-    _track(poses, src, targets, usable, ref, small, voxel, tau, min_sweep_deg, radii_track)
-    # screw axis of the tracked poses
     ok = [k for k in usable if k != ref and k not in small]
     if not ok:
         info.reason = "no frame could be tracked"
         return done(joints, fs_in)
-    jtype, a, o, s_ok = _screw(poses, [ref, *ok], ref, src, min_sweep_deg, force=True)
-    info.type_changed = jtype is not coarse.type
-    s = np.full(K, np.nan)
-    s[ref] = 0.0
-    s[ok] = s_ok[1:]
-    # untracked frames: followed along the joint from their tracked neighbours
     orders = (usable[pos + 1 :], usable[:pos][::-1])
+
+    def track_stage(src: NDArray):
+        """Stage 2 on the moving points ``src``: tracked poses, their screw axis, and every
+        frame's state (untracked frames followed along the joint from their neighbours)."""
+        poses[:] = np.nan
+        poses[ref] = np.eye(4)
+        _track(poses, src, targets, usable, ref, small, voxel, tau, min_sweep_deg, radii_track)
+        jtype, a, o, s_ok = _screw(poses, [ref, *ok], ref, src, min_sweep_deg, force=True)
+        s = np.full(K, np.nan)
+        s[ref] = 0.0
+        s[ok] = s_ok[1:]
+        rev = jtype is JointType.REVOLUTE
+        win = math.radians(15.0) if rev else max(0.1 * np.ptp(s[np.isfinite(s)]), 3 * voxel)
+        s = _local_states(
+            jtype, a, o, s, src, targets, ref, voxel, tau, orders, win, frozenset(small)
+        )
+        return jtype, a, o, s, win
+
+    jtype, a, o, s, win = track_stage(src)
+    info.type_changed = jtype is not coarse.type
     rev = jtype is JointType.REVOLUTE
-    win = math.radians(15.0) if rev else max(0.1 * np.ptp(s[np.isfinite(s)]), 3 * voxel)
-    s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win, frozenset(small))
 
     # --- stage 3: joint optimisation, moving points re-chosen once ----------------------------
+    radii = [4 * voxel, 3 * voxel, 2 * voxel, 1.5 * voxel, 1.5 * voxel]
+    win2 = math.radians(8.0) if rev else 2 * voxel
+    targets0 = targets
+
+    def stage3(a, o, s, win, src, eyes, n_src, pool, mov_pool, gen):
+        targets = targets0
+        s = _wrap(jtype, s, ref)
+        eye_ref = None if eyes is None else eyes[ref]
+
+        def src_normals(p: NDArray) -> NDArray:
+            return _orient(_normals(p, SRC_NORMAL_K, cl[ref], raw_tree), p, eye_ref)
+
+        sn = src_normals(src)
+        thick = 0.0
+        if eyes is not None:
+            # the other face's offset (and the states of the frames that see it: free rigid ICP
+            # registered the reference face onto the other face there), so that their first
+            # correspondences fall within the search radius
+            thick, s = _thickness(jtype, a, o, s, src, sn, eyes, targets, ref, voxel, tau)
+            s = _local_states(
+                jtype, a, o, s, src, targets, ref, voxel, tau, orders, win, sight=(sn, eyes, thick)
+            )
+        a, o, s, rms, inl, thick = _optimise(
+            jtype, a, o, s, src, targets, ref, voxel, radii, sn, eyes, thick
+        )
+        sight = None if eyes is None else (sn, eyes, thick)
+        s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2, sight=sight)
+        a, o, s, rms, inl, thick = _optimise(
+            jtype, a, o, s, src, targets, ref, voxel, radii[2:], sn, eyes, thick
+        )
+        sight_ref = None if eyes is None else (src_normals(pool), eyes, thick)
+        mov2 = _moving_mask_joint(jtype, a, o, s, pool, frames, ref, voxel, sight=sight_ref)
+        if mov2.sum() >= 10:
+            src = pick(mov2, n_src, pool, gen)
+            targets = _moving_targets(frames, ref, pool[~mov2], voxel)
+            sn = src_normals(src)
+            sight = None if eyes is None else (sn, eyes, thick)
+            s = _local_states(
+                jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2, sight=sight
+            )
+            a, o, s, rms, inl, thick = _optimise(
+                jtype,
+                a,
+                o,
+                s,
+                src,
+                targets,
+                ref,
+                voxel,
+                [2 * voxel, 1.5 * voxel, 1.5 * voxel],
+                sn,
+                eyes,
+                thick,
+            )
+        explained = float((mov_pool & mov2).sum() / max(mov_pool.sum(), 1))
+        return a, o, s, rms, inl, thick, src, explained
+
+    # First as one face seen in every frame; then, with the camera position, whether a frame
+    # sees the link's other face (a door past the camera's line of sight) is judged on that
+    # joint, and only then is the link refined with its other face (from the stage 2 start).
+    # Judged on the stage 2 states, as before, the frames of a poorly tracked link (the
+    # Microwave_7236's door, whose opening reveals the oven's inside: states 20 to 50 degrees
+    # off) seemed to see the other side, and the fitted thickness (80 to 100 mm) took the axis
+    # 20 to 230 mm off for 2 of 3 random_state values (2 mm as one face). Elsewhere, leaving out
+    # what a frame sees edge-on or what hides itself measured no better (car door, 6 seeds: 2.5
+    # -> 5.3 mm median), so the view point is not used when no frame sees the other face.
+    start = (a, o, s, win, src)
+    # its own generator, so that the refinement with the other face draws what it drew before
+    gen = np.random.default_rng(None if random_state is None else [random_state, 1])
+    a3, o3, s3, rms, inl, thick, src3, explained = stage3(
+        *start, None, max_points, ref_pts, mov, gen
+    )
     if eyes is not None:
-        # the view point matters where a frame sees the link's other face (a door past the
-        # camera's line of sight); elsewhere leaving out what a frame sees edge-on or what hides
-        # itself measured no better (car door, 6 seeds: 2.5 -> 5.3 mm median), so it is not done
-        sn0 = _orient(_normals(src, SRC_NORMAL_K, cl[ref]), src, eyes[ref])
+        sn0 = _orient(_normals(src3, SRC_NORMAL_K, cl[ref]), src3, eyes[ref])
         other_side = [
             k
             for k in usable
             if k != ref
-            and np.isfinite(s[k])
-            and _as_seen(jtype, a, o, s[k] - s[ref], src, sn0, eyes[k], 0.0)[3].any()
+            and np.isfinite(s3[k])
+            and _as_seen(jtype, a3, o3, s3[k] - s3[ref], src3, sn0, eyes[k], 0.0)[3].any()
         ]
-        if not other_side:
+        if other_side:
+            a3, o3, s3, rms, inl, thick, src3, explained = stage3(
+                *start, eyes, max_points, ref_pts, mov, rng
+            )
+        else:
             eyes = None
             info.thickness_m = 0.0
-    radii = [4 * voxel, 3 * voxel, 2 * voxel, 1.5 * voxel, 1.5 * voxel]
-    s = _wrap(jtype, s, ref)
-    eye_ref = None if eyes is None else eyes[ref]
-
-    def src_normals(p: NDArray) -> NDArray:
-        return _orient(_normals(p, SRC_NORMAL_K, cl[ref], raw_tree), p, eye_ref)
-
-    sn = src_normals(src)
-    thick = 0.0
-    if eyes is not None:
-        # the other face's offset (and the states of the frames that see it: free rigid ICP
-        # registered the reference face onto the other face there), so that their first
-        # correspondences fall within the search radius
-        thick, s = _thickness(jtype, a, o, s, src, sn, eyes, targets, ref, voxel, tau)
-        s = _local_states(
-            jtype, a, o, s, src, targets, ref, voxel, tau, orders, win, sight=(sn, eyes, thick)
-        )
-    a, o, s, rms, inl, thick = _optimise(
-        jtype, a, o, s, src, targets, ref, voxel, radii, sn, eyes, thick
-    )
-    win2 = math.radians(8.0) if rev else 2 * voxel
-    sight = None if eyes is None else (sn, eyes, thick)
-    s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2, sight=sight)
-    a, o, s, rms, inl, thick = _optimise(
-        jtype, a, o, s, src, targets, ref, voxel, radii[2:], sn, eyes, thick
-    )
-    sight_ref = None if eyes is None else (src_normals(ref_pts), eyes, thick)
-    mov2 = _moving_mask_joint(jtype, a, o, s, ref_pts, frames, ref, voxel, sight=sight_ref)
-    if mov2.sum() >= 10:
-        src = pick(mov2)
-        targets = _moving_targets(frames, ref, ref_pts[~mov2], voxel)
-        sn = src_normals(src)
-        sight = None if eyes is None else (sn, eyes, thick)
-        s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2, sight=sight)
-        a, o, s, rms, inl, thick = _optimise(
-            jtype,
-            a,
-            o,
-            s,
-            src,
-            targets,
-            ref,
-            voxel,
-            [2 * voxel, 1.5 * voxel, 1.5 * voxel],
-            sn,
-            eyes,
-            thick,
-        )
+    a, o, s, src = a3, o3, s3, src3
     if eyes is not None:
         info.thickness_m = thick
     info.n_moving = len(src)
-    info.explained_fraction = float((mov & mov2).sum() / max(mov.sum(), 1))
+    info.explained_fraction = explained
     info.rms_m, info.inlier_fraction = rms, inl
     if not np.isfinite(rms):
         warnings.warn(
