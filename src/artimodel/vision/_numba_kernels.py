@@ -56,6 +56,17 @@ def _find(parent, i):
 
 
 @njit(cache=True)
+def _union(parent, a, b):
+    """Join the sets of a and b (the smaller root becomes the root)."""
+    ra, rb = _find(parent, a), _find(parent, b)
+    if ra != rb:
+        if ra < rb:
+            parent[rb] = ra
+        else:
+            parent[ra] = rb
+
+
+@njit(cache=True)
 def _root_labels(parent):
     """Union-find roots relabelled 0, 1, ... in the order of their first member: labels, shape
     (n,) int64, and the number of components."""
@@ -138,12 +149,7 @@ def grid_fragments(
                         a2 += v * v
                     close = a1 <= tol2 and a2 <= tol2
             if close:
-                ra, rb = _find(parent, i), _find(parent, b)
-                if ra != rb:
-                    if ra < rb:
-                        parent[rb] = ra
-                    else:
-                        parent[ra] = rb
+                _union(parent, i, b)
     return _root_labels(parent)
 
 
@@ -592,12 +598,7 @@ def join_fragments(pts, frag, n_frag, tol2, window):
             d1 = pts[i, 1] - pts[j, 1]
             d2 = pts[i, 2] - pts[j, 2]
             if d0 * d0 + d1 * d1 + d2 * d2 <= tol2:
-                ra, rb = _find(parent, fi), _find(parent, fj)
-                if ra != rb:
-                    if ra < rb:
-                        parent[rb] = ra
-                    else:
-                        parent[ra] = rb
+                _union(parent, fi, fj)
     return _root_labels(parent)[0]
 
 
@@ -607,12 +608,7 @@ def components(n, a, b):
     in the order of their first node (as scipy's ``connected_components``), shape (n,) int64."""
     parent = np.arange(n)
     for e in range(a.shape[0]):
-        ra, rb = _find(parent, a[e]), _find(parent, b[e])
-        if ra != rb:
-            if ra < rb:
-                parent[rb] = ra
-            else:
-                parent[ra] = rb
+        _union(parent, a[e], b[e])
     return _root_labels(parent)[0]
 
 
