@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from artimodel.errors import VisionError
+from artimodel.errors import InputError, VisionError
 from artimodel.geometry import rotation_about_axis
 from artimodel.types import Skeleton
 from artimodel.vision import SkeletonParams, extract_skeleton
@@ -114,3 +116,46 @@ def test_no_line_in_a_blob():
 def test_skeleton_round_trips(l_result):
     sk = l_result[2].skeleton
     assert Skeleton.from_dict(sk.to_dict()) == sk
+
+
+def _tall_box(seed: int = 0):
+    """A closed tall cabinet: a 0.22 x 0.18 x 0.8 m box standing on the floor, Kinect-rendered."""
+    c = np.array([0.0, 0.0, 0.45])
+    surf = sy.plate_surface(c, (1.0, 0, 0), (0, 0, 1.0), 0.22, 0.8, thickness=0.18, spacing=0.004)
+    ends = np.array([c - [0, 0, 0.4], c + [0, 0, 0.4]])
+    cam = sy.look_at([1.2, -1.4, 1.3], [0.0, 0.0, 0.45])
+    pts, _ = sy.synthetic_cloud(
+        sy.SyntheticShape(surf, ends, np.zeros((0, 3))), cam, rng=np.random.default_rng(seed)
+    )
+    return pts, ends, cam[:3, 3]
+
+
+def test_fat_bar_without_a_coherent_field_falls_back_to_its_long_axis():
+    # A real closed tall cabinet's tube field scatters (median coherence ~0.25 on its ~70
+    # seeds); a coherence threshold no point reaches stands in for it here
+    pts, ends, eye = _tall_box()
+    strict = SkeletonParams(min_coherence=1.0)
+    with pytest.raises(VisionError, match="No line found"):
+        extract_skeleton(pts, replace(strict, bar_fraction=None), [0, 0, 1], eye)
+    res = extract_skeleton(pts, strict, base_normal=[0, 0, 1], view_point=eye)
+    sk = res.skeleton
+    assert len(sk.lines) == 1 and sk.n_roots == 2 and sk.n_links == 0
+    d = sk.lines[0][1] - sk.lines[0][0]
+    assert np.degrees(np.arccos(abs(d[2]) / np.linalg.norm(d))) < 5.0  # along the long axis
+    assert 0.7 <= np.linalg.norm(d) <= 0.85
+    # roots at the box's two ends (they lie on the seen faces, within a half-width of its axis)
+    assert _match_error(_nodes(sk, "root"), ends) < 0.1
+    assert res.field.scale.compact and res.field.scale.plane_like
+
+
+def test_bar_fallback_spares_branching_tubes():
+    # an L of thin tubes (r far below a quarter of its second extent) keeps its error
+    shape = sy.l_shape()
+    pts = _cloud(shape, seed=1)
+    with pytest.raises(VisionError, match="No line found"):
+        extract_skeleton(pts, SkeletonParams(min_coherence=1.0))
+
+
+def test_bar_fraction_is_validated():
+    with pytest.raises(InputError, match="bar_fraction"):
+        SkeletonParams(bar_fraction=-1.0)

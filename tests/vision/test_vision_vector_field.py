@@ -80,3 +80,16 @@ def test_bad_parameters_and_inputs():
         compute_vector_field(np.zeros((5, 3)))
     with pytest.raises(InputError, match=r"shape \(n_points, 3\)"):
         compute_vector_field(np.zeros((30, 2)))
+
+
+def test_forced_box_runs_along_the_long_axis():
+    # a 0.22 x 0.18 x 0.8 m box, evenly sampled on its faces: as a box its field is its long axis
+    surf = sy.plate_surface(
+        (0, 0, 0.45), (1.0, 0, 0), (0, 0, 1.0), 0.22, 0.8, thickness=0.18, spacing=0.01
+    )
+    vf = compute_vector_field(surf, FieldParams(box=True, box_axis="long"), base_normal=[0, 0, 1])
+    assert vf.scale.compact and vf.scale.plane_like
+    assert np.all(vf.coherence == 1.0)
+    assert np.all(np.abs(vf.smoothed[:, 2]) > np.cos(np.radians(2.0)))
+    with pytest.raises(InputError, match="box"):
+        FieldParams(box="yes")

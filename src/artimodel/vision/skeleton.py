@@ -14,7 +14,7 @@ paper's centroid (a circle fit is meaningless there).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -70,6 +70,14 @@ class SkeletonParams:
         ... for plates (r is half the short side there).
     circle_refine : bool
         Move pipe lines onto the tube axis by a circle fit (see module docstring).
+    bar_fraction : float
+        A pipe cloud whose field finds no coherent line is redone as a box along its long axis
+        (``FieldParams.box``) when it is one fat bar: not thin (third extent > 25 % of the
+        second) and r at least this fraction of its second extent (the whole cross-section is
+        at most two bar widths, 4 r, wide: not an L or T of thinner tubes, whose r is 13 to 21 %
+        of it on the tap). A tall cabinet seen closed (0.8 x 0.22 x 0.18 m, r ~ 0.09 m, 23 to
+        41 %): its tube voxels of 0.55 r leave ~70 seeds over four faces, whose cutting planes
+        scatter (median coherence ~0.25). None: no fallback (raise).
     max_frame_points : int or None
         The object scale's principal frame and robust extents (an SVD and percentiles) come
         from a seeded random subset of at most this many object points (5k give the two long
@@ -97,6 +105,7 @@ class SkeletonParams:
     node_merge_factor: float = 2.0
     plate_node_merge_factor: float = 0.3
     circle_refine: bool = True
+    bar_fraction: float | None = 0.25
     max_frame_points: int | None = 5000
 
     def __post_init__(self) -> None:
@@ -123,6 +132,12 @@ class SkeletonParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0):
                 raise InputError(f"Expected a positive skeleton parameter {name}, got {v!r}")
+        if self.bar_fraction is not None and not (
+            isinstance(self.bar_fraction, (int, float)) and self.bar_fraction > 0
+        ):
+            raise InputError(
+                f"Expected bar_fraction to be None or a positive number, got {self.bar_fraction!r}"
+            )
         if not 0 <= self.min_coherence <= 1:
             raise InputError(f"Expected min_coherence in [0, 1], got {self.min_coherence!r}")
 
@@ -439,6 +454,15 @@ def extract_skeleton(
         # a plate is one cross-section family: its field is one direction (vector_field.plate_axis)
         labels = np.where(labels >= 0, 0, -1)
     n_clusters = int(labels.max()) + 1
+    if n_clusters == 0 and not plate and _is_fat_bar(vf, params):
+        # one fat bar (a box such as a closed tall cabinet): its few tube seeds give no coherent
+        # field; as a box its line runs along its long axis
+        return extract_skeleton(
+            pts,
+            replace(params, field=replace(params.field, box=True, box_axis="long")),
+            base_normal,
+            view_point,
+        )
     if n_clusters == 0:
         raise VisionError(
             f"No line found: no coherent cluster of at least {params.min_cluster_points} points in "
@@ -579,6 +603,19 @@ def extract_skeleton(
     timings["topology"] = time.perf_counter() - t3
     timings["total"] = time.perf_counter() - t0
     return SkeletonResult(skeleton, vf, skel, labels, lines, timings)
+
+
+def _is_fat_bar(vf: VectorField, params: SkeletonParams) -> bool:
+    """Whether a pipe cloud is one bar as wide as its cross-section (``bar_fraction``), when
+    no box handling was asked for or ruled out (``FieldParams.box`` / ``plane_like``)."""
+    fp = params.field
+    if params.bar_fraction is None or fp.box is not None or fp.plane_like is not None:
+        return False
+    if fp.radius_m is not None:
+        return False
+    e = vf.scale.extent
+    thin = e[2] <= 0.25 * max(e[1], 1e-9)
+    return bool(not thin and vf.scale.radius_m >= params.bar_fraction * max(e[1], 1e-9))
 
 
 def _capped(points: NDArray[np.float64], params: SkeletonParams) -> NDArray[np.float64]:

@@ -126,6 +126,12 @@ class FieldParams:
         A box's line: along its second principal axis (a drawer's front, across its motion: both
         ends move with the drawer and do not depend on how much of the static rails shows) or
         its first (largest second moment).
+    box : bool or None
+        Force the box handling (one line along the ``box_axis`` principal axis of the evenly
+        spaced working cloud, coherence 1, as for a compact box) whatever r is; None: decide
+        from the scale (``compact_fraction``). ``extract_skeleton`` falls back to ``box=True,
+        box_axis="long"`` for a fat bar whose tube field finds no coherent line (a tall cabinet
+        seen closed: its 0.2 m cross-section leaves ~70 seeds, too few for the field).
     random_state : int
     """
 
@@ -150,6 +156,7 @@ class FieldParams:
     plane_like: bool | None = None
     compact_fraction: float = 0.25
     box_axis: str = "front"
+    box: bool | None = None
     random_state: int = 0
 
     def __post_init__(self) -> None:
@@ -159,6 +166,8 @@ class FieldParams:
             raise InputError(f"Expected smoothing 'tensor' or 'vector', got {self.smoothing!r}")
         if self.box_axis not in ("front", "long"):
             raise InputError(f"Expected box_axis 'front' or 'long', got {self.box_axis!r}")
+        if self.box is not None and not isinstance(self.box, (bool, np.bool_)):
+            raise InputError(f"Expected box to be None, True or False, got {self.box!r}")
         if self.candidates not in CANDIDATES:
             raise InputError(f"Expected candidates in {CANDIDATES}, got {self.candidates!r}")
         for name in (
@@ -401,11 +410,15 @@ def estimate_scale(
     # neighbourhood of a few r fits in it; like a plate, its whole cloud is one cross-section
     # family and its line runs along its long axis
     compact = not thin and r >= params.compact_fraction * max(extent[0], 1e-9)
+    if params.box is not None:
+        compact = bool(params.box)
     plane_like = (
         params.plane_like
         if params.plane_like is not None
         else bool((plane_fraction >= 0.12 and thin and wide) or compact)
     )
+    if params.box:
+        plane_like = True
     if not (np.isfinite(r) and r > 0):
         raise VisionError(
             f"Cannot find the object's scale: the cloud of {n} points has principal extents "
