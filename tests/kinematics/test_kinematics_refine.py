@@ -404,3 +404,103 @@ def test_view_point_per_frame_and_bad_shape():
     assert line_to_line_distance(j.axis, j.origin, truth.axis, truth.origin) < 0.005
     with pytest.raises(KinematicsError, match=r"view_point with shape \(3,\) or \(8, 3\)"):
         refine_joints_from_clouds([coarse], clouds, view_point=np.zeros((7, 3)))
+
+
+def _visible_box(rng, centre, axes, size, eye, moves, density=1.2e5):
+    """Points on the faces of a box (``axes``: unit box axes as columns, ``size``: full sizes)
+    moved by the rigid motions ``moves`` (list of (R, o): p -> R (p - o) + o, applied in turn),
+    keeping only the faces whose outward normal faces ``eye`` (each frame shows the faces the
+    camera sees, as a depth frame does)."""
+    pts = []
+    for i in range(3):
+        j, k = [m for m in range(3) if m != i]
+        n = int(density * size[j] * size[k])
+        for sgn in (-1.0, 1.0):
+            a = rng.uniform(-0.5, 0.5, (n, 1)) * size[j]
+            b = rng.uniform(-0.5, 0.5, (n, 1)) * size[k]
+            p = centre + sgn * 0.5 * size[i] * axes[:, i] + a * axes[:, j] + b * axes[:, k]
+            nrm = sgn * axes[:, i]
+            for R, o in moves:
+                p, nrm = (p - o) @ R.T + o, R @ nrm
+            if (eye - p.mean(axis=0)) @ nrm > 0:
+                pts.append(p)
+    return np.vstack(pts)
+
+
+def _phone_arm_frames(seed=0, n_frames=20, noise=0.001, dense_first=3):
+    """The phone arm's geometry (post, 0.36 m tube with a knob, 0.30 m tube at 40 degrees with a
+    plate at its end; parallel vertical axes), seen from a camera above: joint 1 turns by 70
+    degrees (frames 0-10), then joint 2 by 68 degrees (joint 1 still); each frame holds the box
+    faces the camera sees, the first ``dense_first`` frames with 1.5 times the points (as the
+    robot's gripper hides part of the object once it holds the plate)."""
+    rng = np.random.default_rng(seed)
+    z = np.array([0.0, 0.0, 1.0])
+    o1, u1 = np.array([1.0, -0.2, 0.45]), np.array([0.0, 1.0, 0.0])
+    o2 = o1 + 0.36 * u1
+    u2 = np.array([-math.sin(math.radians(40.0)), math.cos(math.radians(40.0)), 0.0])
+    ax1 = np.column_stack([u1, np.cross(z, u1), z])
+    ax2 = np.column_stack([u2, np.cross(z, u2), z])
+    eye = np.array([-0.2, 0.29, 1.8])
+    n1 = 11
+    s1 = np.concatenate([np.linspace(0.0, math.radians(70.0), n1), np.full(n_frames - n1, 1.0)])
+    s1[n1:] = s1[n1 - 1]
+    s2 = np.concatenate([np.zeros(n1), np.linspace(0.0, math.radians(68.0), n_frames - n1 + 1)[1:]])
+    clouds = []
+    for f, (t1, t2) in enumerate(zip(s1, s2, strict=True)):
+        rho = 1.8e5 if f < dense_first else 1.2e5
+        m1 = [(rotation_about_axis(z, t1), o1)]
+        m2 = [(rotation_about_axis(z, t2), o2), *m1]
+        end = o2 + 0.30 * u2 + 0.03 * z + 0.02 * np.cross(z, u2)
+        cloud = np.vstack(
+            [
+                _visible_box(rng, o1 - 0.09 * z, np.eye(3), (0.05, 0.05, 0.16), eye, [], rho),
+                _visible_box(rng, o1 + 0.18 * u1, ax1, (0.36, 0.03, 0.03), eye, m1, rho),
+                _visible_box(rng, o2, ax1, (0.04, 0.04, 0.03), eye, m1, rho),
+                _visible_box(rng, o2 + 0.15 * u2 + 0.03 * z, ax2, (0.30, 0.03, 0.03), eye, m2, rho),
+                _visible_box(rng, end, ax2, (0.08, 0.02, 0.15), eye, m2, rho),
+            ]
+        )
+        clouds.append(cloud + rng.normal(0, noise, cloud.shape))
+    j1 = Joint(JointType.REVOLUTE, z, o1, 0.0, float(s1.max()), name="j1")
+    j2 = Joint(JointType.REVOLUTE, z, o2, 0.0, float(s2.max()), name="j2", parent=0)
+    return clouds, np.column_stack([s1, s2]), [j1, j2], eye
+
+
+@pytest.mark.parametrize("seed", [1, 5])
+def test_chain_children_fitted_only_near_the_frames_where_they_move(seed):
+    """The run of frames where the links move rigidly together can stop short of frames where
+    only the root moves (here: coarse child states that wander in frames 0-2 put the run at
+    frames 3-10). Those frames are no frames where a child moves: taken for such, the child was
+    fitted on frames with the root at 0 and at 70 degrees (its reference frame one of the
+    first), link 1 seen from other sides looked like moving points and joint 2 came out 12 to
+    15 mm off here (seeds 1 and 5; on the noise-free simulated phone arm 491 mm)."""
+    clouds, states, truth, eye = _phone_arm_frames(seed)
+    c1 = Joint(
+        JointType.REVOLUTE,
+        _unit([0.03, 0.02, 1.0]),
+        truth[0].origin + [0.01, 0.01, 0.0],
+        0.0,
+        1.2,
+        name="j1",
+    )
+    c2 = Joint(
+        JointType.REVOLUTE,
+        _unit([-0.03, 0.04, 1.0]),
+        truth[1].origin + [0.02, -0.01, 0.0],
+        0.0,
+        1.2,
+        name="j2",
+        parent=0,
+    )
+    coarse_states = states.copy()
+    coarse_states[0:3, 1] += np.radians([3.0, 6.0, 9.0])  # joint 2 rests there in truth
+    joints, fs, info = refine_joints_from_clouds(
+        [c1, c2], clouds, coarse_states, view_point=eye, random_state=seed, return_info=True
+    )
+    assert info.refined, info.reason
+    assert info.child_frames == list(range(11, 20))  # joint 2 moves from frame 11 on
+    # measured (seeds 1 / 5): joint 1 0.31 / 0.32 deg, 11.7 / 9.5 mm (the same before);
+    # joint 2 0.41 / 0.43 deg, 2.6 / 3.5 mm (before: 0.35 / 0.42 deg, 15.2 / 12.2 mm)
+    for k, (j, t, tol) in enumerate(zip(joints, truth, (0.015, 0.006), strict=True)):
+        assert math.degrees(axis_angle_error(j.axis, t.axis)) < 1.0, k
+        assert line_to_line_distance(j.axis, j.origin, t.axis, t.origin) < tol, k

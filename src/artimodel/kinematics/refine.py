@@ -99,14 +99,19 @@ child joints in the chain convention (geometry with the ancestors at state 0, th
 frame). The children are fitted on the frames whose root state is within
 ``CHILD_ROOT_TOL_DEG`` of a frame where they move: with the root undone, the parent link seen
 from another side in the other frames looks like moving points (that tilted the phone arm's
-distal axis by 7 to 30 degrees). Measured (``benchmarks/eval_vision_sim.py --objects
-phone_arm``, Kinect noise, seeds 0-2, without coarse states for seeds 0 and 1, whose traces
-found one joint): root 0.4 to 0.9 degrees / 4 to 12 mm, distal joint 0.8 to 1.0 degrees / 11 to
-46 mm; noise-free 0.1 degrees / 2 mm and 0.05 degrees / 3 mm. The distal joint's position is
-the weak part, and it is the sensor's: fitted on the ground-truth link-2 points with the
-ground-truth root undone it is still 21 to 27 mm off (1 mm noise-free). Without coarse states
-the rigid-step test is weak: a link turning within its own plane (a horizontal plate on a
-vertical axis) slides within itself and its step looks rigid.
+distal axis by 7 to 30 degrees). A frame outside the run of (a) whose moving points the root's
+motion explains, from the run's nearest frame, as well as the run's steps do (``CHAIN_RIGID``
+of their median share) is no frame where a child moves: the run can stop short of frames where
+only the root moves (noise-free phone arm: the run began at frame 3, frames 0 to 2 with the
+root at 0 to 13 degrees were taken for frames of link 2, the child was fitted with the root at
+0 and at 70 degrees and came out 1.9 degrees / 491 mm off; 0.03 degrees / 9 mm now). Measured
+(``benchmarks/eval_vision_sim.py --objects phone_arm``, Kinect noise, seeds 0-2, without coarse
+states for seeds 0 and 1, whose traces found one joint): root 0.4 to 0.9 degrees / 4 to 12 mm,
+distal joint 0.8 to 1.0 degrees / 11 to 46 mm; noise-free 0.1 degrees / 2 mm and 0.05 degrees /
+3 mm. The distal joint's position is the weak part, and it is the sensor's: fitted on the
+ground-truth link-2 points with the ground-truth root undone it is still 21 to 27 mm off (1 mm
+noise-free). Without coarse states the rigid-step test is weak: a link turning within its own
+plane (a horizontal plate on a vertical axis) slides within itself and its step looks rigid.
 """
 
 from __future__ import annotations
@@ -209,6 +214,9 @@ class RefineInfo:
     chain_fraction : ndarray, shape (n_frames,)
         For a chain: share of the previous frame's moving points that one rigid motion moves
         onto frame k (NaN for the first usable frame and unusable ones); the rigid-step test.
+    child_frames : list of int
+        For a chain: the frames where a child link was found to move relative to the root's
+        link (the children are fitted on the frames whose root state is near theirs).
     chain_failed : str
         Why the chain refinement failed when the moving part was then refined as one joint
         (``chain_fallback``); empty otherwise.
@@ -229,6 +237,7 @@ class RefineInfo:
     poses: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 4, 4)))
     chain: list[RefineInfo] = field(default_factory=list)
     chain_fraction: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    child_frames: list[int] = field(default_factory=list)
     thickness_m: float = math.nan
     chain_failed: str = ""
 
@@ -943,6 +952,68 @@ def _longest_run(rigid_step: NDArray[np.bool_]) -> tuple[int, int]:
     return max(runs, key=lambda r: (r[1] - r[0], -r[0]))
 
 
+def _child_moved_frames(
+    t0: JointType,
+    a0: NDArray,
+    o0: NDArray,
+    s0: NDArray,
+    targets: list,
+    rigid: list[int],
+    others: list[int],
+    voxel: float,
+    max_points: int,
+) -> list[int]:
+    """The frames of ``others`` where a child link has moved relative to the root's link.
+
+    Each frame's moving candidates are compared with those of the nearest frame of the run
+    moved by the root's motion between the two: the share that finds a frame point within 1.5
+    voxels is below ``CHAIN_RIGID`` times its median over the run's consecutive frames when a
+    child link has moved. (Against the reference frame instead, a root that turned far shows
+    other faces of its link, and frames of the root alone looked like frames where a child
+    moved.)
+
+    Parameters
+    ----------
+    t0, a0, o0 : JointType, ndarray shape (3,), ndarray shape (3,)
+        The refined root joint (type, unit axis, origin).
+    s0 : ndarray, shape (n_frames,)
+        Root state of every frame (NaN where unknown).
+    targets : list of _Frame or None, length n_frames
+        Each frame's moving candidates (static part removed).
+    rigid, others : list of int
+        The frames where the links move rigidly together (the run, in time order) and the rest.
+    voxel : float
+    max_points : int
+        Moving candidates compared per frame (every n-th).
+
+    Returns
+    -------
+    list of int
+        The frames of ``others`` where a child link has moved; empty when the test is not
+        possible or finds none (the caller then keeps ``others``).
+    """
+
+    def share(r: int, k: int) -> float:
+        p = targets[r].pts
+        p = p[:: len(p) // max_points + 1]
+        d = targets[k].tree.query(_move(t0, a0, o0, s0[k] - s0[r], p), k=1)[0]
+        return float(np.mean(d < 1.5 * voxel))
+
+    ok = [k for k in rigid if np.isfinite(s0[k]) and targets[k] is not None]
+    level = [share(r, k) for r, k in zip(ok[:-1], ok[1:], strict=True)]
+    if not level:
+        return []
+    cut = CHAIN_RIGID * float(np.median(level))
+    moved = []
+    for k in others:
+        if not np.isfinite(s0[k]) or targets[k] is None:
+            continue
+        near = min(ok, key=lambda r, k=k: abs(r - k))
+        if share(near, k) < cut:
+            moved.append(k)
+    return moved
+
+
 def _refine_chain(
     joints: list[Joint],
     cl: list[NDArray],
@@ -1081,7 +1152,12 @@ def _refine_chain(
     # The child links are fitted on the frames where the root rests near where the children
     # move (when there are 3 such frames): with the root's motion undone, the parent link seen
     # from another side in the other frames would look like moving points.
-    s_oth = np.array([s0[k] for k in others])
+    # ... of the frames where a child link has moved: the frames outside the rigid run whose
+    # moving points the root's motion explains (from the run's nearest frame) as well as in the
+    # run are frames of the root alone that the run stopped short of (module docstring)
+    moved = _child_moved_frames(t0, a0, o0, s0, targets, rigid, others, voxel, max_points)
+    s_oth = np.array([s0[k] for k in (moved or others)])
+    info.child_frames = moved or list(others)
     tol = math.radians(CHILD_ROOT_TOL_DEG) if rev else 2 * voxel
     keep_k = {k for k in usable if np.isfinite(s0[k]) and np.min(np.abs(s_oth - s0[k])) <= tol}
     if len(keep_k) < 3:
@@ -1335,6 +1411,7 @@ def refine_joints_from_clouds(
         info.reason = ""
         info.chain = []
         info.chain_fraction = np.zeros(0)
+        info.child_frames = []
         info.poses = np.full((K, 4, 4), np.nan)
         rng = np.random.default_rng(random_state)  # the same subsample as a one-joint call
         want_chain = False
