@@ -138,43 +138,17 @@ def test_small_helpers_equal_numpy():
     assert np.allclose(np.einsum("ij,ij->i", t1, t2), 0.0)
 
 
-def _working_cloud_unique(points, spacing_m, max_points):
-    """working_cloud with np.unique for the voxel keys (the code before the prefix count)."""
-    h = float(spacing_m)
-    if len(points) > 8 * max_points:
-        rng = np.random.default_rng(0)
-        points = np.take(points, rng.choice(len(points), 8 * max_points, replace=False), axis=0)
-    c = (np.ones(len(points)) @ points) / len(points)
-    sub = points[:: max(1, len(points) // 2000)] - c
-    _, _, vt = np.linalg.svd(sub, full_matrices=False)
-    q = (points - c) @ vt.T
-    for _ in range(20):
-        keys3 = np.floor(q / h).astype(np.int64)
-        keys3 -= keys3.min(axis=0)
-        dims = keys3.max(axis=0) + 1
-        key = (keys3[:, 0] * dims[1] + keys3[:, 1]) * dims[2] + keys3[:, 2]
-        _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
-        if len(counts) <= max_points:
-            inverse = inverse.reshape(-1)
-            w = (
-                np.column_stack(
-                    [
-                        np.bincount(inverse, weights=points[:, k], minlength=len(counts))
-                        for k in range(3)
-                    ]
-                )
-                / counts[:, None]
-            )
-            return w, h
-        h *= max(1.1, (len(counts) / max_points) ** 0.5 * 0.98)
-    return w, h
-
-
 @pytest.mark.parametrize("case", ["tube", "plate", "sparse"])
-def test_working_cloud_prefix_count_equals_unique(case):
+def test_working_cloud_prefix_count_equals_unique(case, monkeypatch):
     """The voxel keys ranked by a prefix count over a dense key range give np.unique's voxels
     (a sparse, wide cloud takes np.unique itself)."""
+    from artimodel.vision import vector_field
     from artimodel.vision.vector_field import working_cloud
+
+    def unique_only(pts, spacing, cap):
+        with monkeypatch.context() as m:
+            m.setattr(vector_field, "_DENSE_KEYS_PER_POINT", -(10**9))  # never dense
+            return working_cloud(pts, spacing, cap)
 
     rng = np.random.default_rng(7)
     if case == "tube":
@@ -190,6 +164,6 @@ def test_working_cloud_prefix_count_equals_unique(case):
         args = [(0.001, 1500)]
     for spacing, cap in args:
         got, h = working_cloud(pts, spacing, cap)
-        want, h_ref = _working_cloud_unique(pts, spacing, cap)
+        want, h_ref = unique_only(pts, spacing, cap)
         assert h == h_ref
         np.testing.assert_array_equal(got, want)

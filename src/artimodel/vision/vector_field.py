@@ -518,6 +518,11 @@ def _multiscale_radius(
     return r
 
 
+#: working_cloud ranks its voxel keys by a prefix count over the key range when the range holds
+#: at most this many keys per point (plus 4096), else by np.unique's sort (the same result).
+_DENSE_KEYS_PER_POINT = 4
+
+
 def working_cloud(
     points: NDArray[np.float64], spacing_m: float, max_points: int
 ) -> tuple[NDArray[np.float64], float]:
@@ -550,7 +555,7 @@ def working_cloud(
         dims = keys3.max(axis=0) + 1
         key = (keys3[:, 0] * dims[1] + keys3[:, 1]) * dims[2] + keys3[:, 2]
         n_keys = int(dims[0]) * int(dims[1]) * int(dims[2])
-        if n_keys <= 4 * len(key) + 4096:
+        if n_keys <= _DENSE_KEYS_PER_POINT * len(key) + 4096:
             # a dense key range (the usual case: a voxel grid over the object): the occupied
             # keys' ranks by a prefix count instead of np.unique's sort; the same inverse and
             # counts
