@@ -383,8 +383,9 @@ def make_state_reference(
         if not (0 <= int(k) < n_j):
             raise KinematicsError(f"Expected link_points keyed by joint index < {n_j}, got {k!r}")
         seeds[int(k)] = check_points(p, f"link_points[{k}]", min_points=1)
-    near = _seen_tolerance(cl, fs, joints, ref, rs, others, vox)
-    lab = _label_by_support(cl, fs, joints, ref, rs, others, vox, n_test_frames, seeds, near)
+    trees = {i: cKDTree(cl[i]) for i in others}
+    near = _seen_tolerance(trees, fs, joints, ref, rs, vox)
+    lab = _label_by_support(trees, fs, joints, ref, rs, vox, n_test_frames, seeds, near)
     if accumulate:
         ref, lab = _accumulate_moving_links(cl, fs, joints, ref, lab, rs, usable, vox, max_points)
     lab = _invariant_to_static(joints, ref, lab, rs, vox)
@@ -420,20 +421,21 @@ def _invariant_to_static(
 
 
 def _seen_tolerance(
-    clouds: list[NDArray[np.float64]],
+    trees: dict[int, cKDTree],
     fs: NDArray[np.float64],
     joints: list[Joint],
     ref: NDArray[np.float64],
     rs: NDArray[np.float64],
-    others: list[int],
     vox: float,
 ) -> float:
     """Distance within which a frame "sees" a reference point: 1.5 voxels, or the sensor's
     noise when larger, measured on the other frame nearest in state when nothing moves between
     the two by more than a voxel (the upper quartile of the reference points' nearest-neighbour
     distances to it: a Kinect at 1.7 m puts a third of a static surface farther than 1.5 voxels
-    from the same surface in the next frame)."""
+    from the same surface in the next frame). ``trees``: a k-d tree of each other frame's
+    cloud, keyed by frame index."""
     base = 1.5 * vox
+    others = list(trees)
     if not others or not len(joints):
         return base
     span = np.array([max(j.upper - j.lower, 1e-9) for j in joints])
@@ -449,29 +451,27 @@ def _seen_tolerance(
     )
     if np.max(np.linalg.norm(moved - ref, axis=1)) > vox:
         return base
-    d = cKDTree(clouds[i]).query(ref, k=1)[0]
+    d = trees[i].query(ref, k=1)[0]
     return max(base, float(np.percentile(d, 75)))
 
 
 def _label_by_support(
-    clouds: list[NDArray[np.float64]],
+    trees: dict[int, cKDTree],
     fs: NDArray[np.float64],
     joints: list[Joint],
     ref: NDArray[np.float64],
     rs: NDArray[np.float64],
-    others: list[int],
     vox: float,
     min_frames: int,
-    seeds: dict[int, NDArray[np.float64]] | None = None,
-    near: float | None = None,
+    seeds: dict[int, NDArray[np.float64]],
+    near: float,
 ) -> NDArray[np.int64]:
     """Label every reference point static (-1) or moved by joint k by how often each hypothesis
-    is seen in the other frames (see :func:`make_state_reference`). Returns labels, shape
-    (n_ref,)."""
+    is seen in the other frames (``trees``: a k-d tree of each one's cloud, keyed by frame
+    index; see :func:`make_state_reference`). Returns labels, shape (n_ref,)."""
     n_ref = len(ref)
     hyps = [k for k in range(len(joints)) if joints[k].type is not JointType.RIGID]
-    trees = {i: cKDTree(clouds[i]) for i in others}
-    near = 1.5 * vox if near is None else near
+    others = list(trees)
     d_static = np.stack([trees[i].query(ref, k=1)[0] for i in others])  # (n_others, n_ref)
     best_gain = np.full(n_ref, -np.inf)
     best_hyp = np.full(n_ref, -1, dtype=np.int64)
@@ -505,8 +505,8 @@ def _label_by_support(
         seen_in_place[better], seen_moved[better] = f_s[better], f_h[better]
         informed |= ok
     lab = np.full(n_ref, -1, dtype=np.int64)
-    # moving: seen where the motion puts it (median within 1.5 voxels), clearly nearer than
-    # where it was (by half a voxel)
+    # moving: seen where the motion puts it (median within the "seen" tolerance), clearly
+    # nearer than where it was (by half a voxel)
     # -- or seen moved in at least a third of them and three times as often as in place: a
     # plate turns edge-on to the camera once in its sweep, and past that the camera sees its
     # other face (a dishwasher door's, 4.5 cm behind), so a point is seen moved on one side
@@ -521,7 +521,7 @@ def _label_by_support(
     unknown = informed & ~moving & (seen_in_place < 0.2) & (seen_moved < 0.2)
     tree = cKDTree(ref)
     # points known to be on a link (the grasped handle) start it when it was never seen moving
-    for k, p in (seeds or {}).items():
+    for k, p in seeds.items():
         if len(p) == 0:
             continue
         on = unknown & (cKDTree(p).query(ref, k=1)[0] <= _SEED_VOX * vox)

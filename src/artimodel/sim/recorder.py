@@ -452,9 +452,8 @@ def _simulate(
             lo, hi, start, rng, fractions, spec.phased, demo_s, _handle_half_length(world)
         )
         plans.append(plan)
-    n_open = frames  # frames during the first demonstration's opening
     # the first demonstration is the one the camera records: long enough for the frames
-    need = (n_open + 1) / FRAME_RATE
+    need = (frames + 1) / FRAME_RATE
     if plans[0].opening_duration < need:
         plans[0].durations = plans[0].durations * (need / plans[0].opening_duration)
     robot_meta = {
@@ -507,7 +506,7 @@ def _simulate(
                     frame_states.append(world.object_state()[0])
                 world.set_arm(q_before, qd_before)
             q_arm = _grasp(world, plan.slide(0.0), q_arm)
-            schedule = _frame_schedule(plan, n_open, world.dt) if k == 0 else _FrameSchedule({})
+            schedule = _frame_schedule(plan, frames, world.dt) if k == 0 else _FrameSchedule({})
 
             def on_step(i: int, t: float, schedule=schedule) -> None:
                 f = schedule.steps.get(i)

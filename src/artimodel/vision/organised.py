@@ -90,7 +90,6 @@ cabinet door).
 
 from __future__ import annotations
 
-import os
 import time
 
 import numpy as np
@@ -101,6 +100,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import VisionError
 from ..types import Intrinsics
+from ._numba_modules import numba_module
 from .robot_filter import GRID_PAD_M, _links, pose_boxes, robot_point_mask
 from .robot_model import RobotPose
 
@@ -127,21 +127,10 @@ Z_REF_M = 1.5
 VOXELS_PER_FOOTPRINT = 3.0
 
 
-_KERNELS: dict = {}
-
-
 def get_kernels():
     """The numba kernels (the module :mod:`artimodel.vision._numba_kernels`, imported on the
     first call), or None when numba is missing or ``ARTIMODEL_NO_NUMBA=1`` is set."""
-    if os.environ.get("ARTIMODEL_NO_NUMBA", "") not in ("", "0"):
-        return None
-    if "k" not in _KERNELS:
-        try:
-            from . import _numba_kernels
-        except ImportError:
-            _numba_kernels = None
-        _KERNELS["k"] = _numba_kernels
-    return _KERNELS["k"]
+    return numba_module("_numba_kernels")
 
 
 def sample_stride(voxel_m: float, intrinsics: Intrinsics) -> int:

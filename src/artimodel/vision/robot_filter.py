@@ -75,7 +75,6 @@ phone_arm grasp frames, ~100-1800 points each) the filter takes ~0.3-0.5 ms per 
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,6 +82,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError
 from ..validation import check_points
+from ._numba_modules import numba_module
 from ._threads import single_blas_thread
 from .robot_model import RobotModel, RobotPose
 
@@ -230,22 +230,12 @@ def _links(model: RobotModel) -> list[_Link]:
 #: importable (False: the numpy code; ``ARTIMODEL_NO_NUMBA=1`` does the same).
 USE_NUMBA = True
 
-_KERNELS: dict = {}
-
 
 def get_robot_kernels():
     """The numba kernels of the self-filter (the module :mod:`artimodel.vision._numba_robot`,
     imported on the first call), or None when numba is missing, ``ARTIMODEL_NO_NUMBA=1`` is set
     or ``USE_NUMBA`` is False."""
-    if not USE_NUMBA or os.environ.get("ARTIMODEL_NO_NUMBA", "") not in ("", "0"):
-        return None
-    if "k" not in _KERNELS:
-        try:
-            from . import _numba_robot
-        except ImportError:
-            _numba_robot = None
-        _KERNELS["k"] = _numba_robot
-    return _KERNELS["k"]
+    return numba_module("_numba_robot") if USE_NUMBA else None
 
 
 _STACKED: dict[int, tuple[list[_Link], dict]] = {}
@@ -520,14 +510,14 @@ def _mask(
     view_point: NDArray[np.float64] | None,
 ) -> NDArray[np.bool_]:
     """The robot test of every point (see the module docstring), shape (n,) bool."""
-    kern = get_robot_kernels()
-    if kern is not None:
-        return _mask_numba(kern, pts, robot, params, view_point)
     n = len(pts)
     is_robot = np.zeros(n, dtype=bool)
     links = _links(robot.model)
     if n == 0 or not links:
         return is_robot
+    kern = get_robot_kernels()
+    if kern is not None:
+        return _mask_numba(kern, pts, robot, links, params, view_point)
     Ts, boxes = pose_boxes(robot, links)
     glo = np.min([b[0] for b in boxes], axis=0) - GRID_PAD_M
     ghi = np.max([b[1] for b in boxes], axis=0) + GRID_PAD_M
@@ -636,16 +626,15 @@ def _mask_numba(
     kern,
     pts: NDArray[np.float64],
     robot: RobotPose,
+    links: list,
     params: SelfFilterParams,
     view_point: NDArray[np.float64] | None,
 ) -> NDArray[np.bool_]:
-    """:func:`_mask` with the numba kernels (:mod:`artimodel.vision._numba_robot`): the same
-    steps, the same floating-point operations (bit-identical masks), in a few compiled calls."""
+    """:func:`_mask` with the numba kernels (:mod:`artimodel.vision._numba_robot`) for ``pts``
+    (at least one) and the robot's ``links`` (at least one): the same steps, the same
+    floating-point operations (bit-identical masks), in a few compiled calls."""
     n = len(pts)
     is_robot = np.zeros(n, dtype=bool)
-    links = _links(robot.model)
-    if n == 0 or not links:
-        return is_robot
     Ts, pa = _pose_arrays(robot, links)
     glo, ghi = pa["glo"], pa["ghi"]
     # the points in the robot's box, their rays and tolerances (SelfFilterParams.tolerances)
