@@ -212,7 +212,9 @@ def test_object_cloud_with_the_arm_numba_equals_numpy(monkeypatch, arm_frame):
     assert got.robot_mask.sum() > 1000 and got.input_mask.sum() > 500
     _assert_same_cloud(ref, got)
     np.testing.assert_array_equal(sk.skeleton.nodes, sk_ref.skeleton.nodes)
-    np.testing.assert_array_equal(sk.field.smoothed, sk_ref.field.smoothed)
+    # the smoothed field's eigenvectors: a 3 x 3 Jacobi solver with numba, LAPACK without
+    # (the same values to ~1e-14, not the same bits; nodes and clusters come out the same)
+    np.testing.assert_allclose(sk.field.smoothed, sk_ref.field.smoothed, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(sk.labels, sk_ref.labels)
 
 
@@ -261,11 +263,13 @@ def test_interval_counts_numba_equals_numpy(monkeypatch, n_bins):
 
 @needs_numba
 @pytest.mark.parametrize("s", [1, 2, 3])
-def test_samples_and_candidate_points_kernels_equal_numpy(monkeypatch, s):
+@pytest.mark.parametrize("shape", [(47, 61), (48, 62), (47, 62)])
+def test_samples_and_candidate_points_kernels_equal_numpy(monkeypatch, s, shape):
     """The fused samples pass and the candidate pixels' points are the numpy code's, bit for
-    bit (cells, pixels, depths, world points, weights, index and depth grids)."""
+    bit (cells, pixels, depths, world points, weights, index and depth grids; even sizes take
+    the stride-2 fast path of the samples, odd ones its general loops at the border)."""
     rng = np.random.default_rng(10 + s)
-    H, W = 47, 61
+    H, W = shape
     valid = rng.random((H, W)) > 0.3
     valid[5:12, 20:40] = False
     depth = np.where(valid, rng.uniform(0.4, 4.5, (H, W)), 0.0)

@@ -38,7 +38,8 @@ def depth_to_units(depth_m: ArrayLike, depth_scale: float = 1000.0) -> NDArray[n
 
 def depth_from_units(units: ArrayLike, depth_scale: float = 1000.0) -> NDArray[np.float64]:
     """uint16 depth units, shape (height, width), to metres (0 stays 0)."""
-    return np.asarray(units, dtype=np.float64) / depth_scale
+    # (one ufunc pass: the cast to float64 inside the division, the same values)
+    return np.true_divide(np.asarray(units), depth_scale, dtype=np.float64)
 
 
 def write_depth_png(path: str | os.PathLike[str], units: ArrayLike) -> Path:

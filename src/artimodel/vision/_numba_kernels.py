@@ -18,6 +18,16 @@ count's circular minimum (``argmin_circular``) and the field clusters' component
 products (their FMA order is the CPU kernel's), LAPACK eigen-solvers, KD-tree queries (their
 pair order feeds ordered sums), numpy's SIMD transcendental functions and ``np.add.reduceat``
 (neither sequential nor plain pairwise).
+
+Exceptions, where a kernel gives numpy's values but not its bits and only decisions are taken
+from them (each says so): the plane loop's signed distances and RANSAC's refit sets and inliers
+(plain-order sums for BLAS's), and the 3 x 3 Jacobi eigen-solver for LAPACK's (the object
+scale's radius statistic and plane fraction, the tensor smoothing). None changed an object
+pixel or a skeleton node of the 360 cached frames.
+
+No kernel calls numba's ``np.sort`` / ``np.argsort`` / ``np.partition`` / ``np.searchsorted``
+(numba issue #10486, cached code colliding across cache files): :mod:`._numba_sort` has the
+kernels' own (here and in :mod:`artimodel.vision._numba_robot`).
 """
 
 from __future__ import annotations
@@ -25,25 +35,45 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ._numba_sort import _argsort_stable, _search_left, _sorted_copy
+
 __all__ = [
     "argmin_circular",
     "back_project",
     "candidate_points",
+    "cells_width",
+    "centred_distances",
     "components",
     "fragment_border",
     "grid_fragments",
+    "group_pairs",
+    "inlier_counts32",
+    "inlier_indicator32",
     "interval_counts",
     "interval_counts_from_angles",
-    "split_pairs",
     "join_fragments",
-    "group_pairs",
+    "knn_normals",
+    "multiscale_step",
     "nearest_sample_pixels",
+    "neighbour_scatter",
     "output_masks",
+    "patch_width",
     "plane_compress",
+    "plane_hypotheses",
+    "plane_inlier_points",
+    "plane_inliers",
+    "plane_residuals",
     "plane_split",
+    "plane_split_points",
     "plane_start",
     "png_unfilter16",
     "samples",
+    "searchable_points",
+    "smooth_tensor",
+    "split_pairs",
+    "tangent_split_pairs",
+    "voxel_means",
+    "weighted_rows",
 ]
 
 
@@ -235,24 +265,25 @@ def samples(valid, depth, s, Hc, Wc, fx, fy, cx, cy, T, fv, vpf):
     cnt = np.zeros(Wc, dtype=np.int64)
     fr = np.empty(Wc, dtype=np.int64)
     fc = np.empty(Wc, dtype=np.int64)
+    vu = valid.view(np.uint8)  # (bytes: numba's bool loads of a row are much slower)
     n = 0
     for i in range(Hc):
-        cnt[:] = 0
-        for a in range(s):
-            r = i * s + a
-            if r >= H:
-                break
+        if s == 2 and 2 * i + 1 < H and 2 * Wc == W:
+            # (the Kinect's stride: each cell's 4 pixels read at once and its first pixel
+            # picked without branches, ~5x faster than the loops below; the same samples)
+            va = vu[2 * i]
+            vb = vu[2 * i + 1]
             for j in range(Wc):
-                c0 = j * s
-                for b in range(s):
-                    c = c0 + b
-                    if c >= W:
-                        break
-                    if valid[r, c]:
-                        if cnt[j] == 0:
-                            fr[j] = r
-                            fc[j] = c
-                        cnt[j] += 1
+                v0 = np.int64(va[2 * j])
+                v1 = np.int64(va[2 * j + 1])
+                v2 = np.int64(vb[2 * j])
+                v3 = np.int64(vb[2 * j + 1])
+                cnt[j] = v0 + v1 + v2 + v3
+                p = 0 if v0 else (1 if v1 else (2 if v2 else 3))
+                fr[j] = 2 * i + (p >> 1)
+                fc[j] = 2 * j + (p & 1)
+        else:
+            _first_pixels(valid, s, i, Wc, cnt, fr, fc)
         for j in range(Wc):
             if cnt[j] > 0:
                 k = i * Wc + j
@@ -279,6 +310,29 @@ def samples(valid, depth, s, Hc, Wc, fx, fy, cx, cy, T, fv, vpf):
 
 
 @njit(cache=True)
+def _first_pixels(valid, s, i, Wc, cnt, fr, fc):
+    """Per cell of the cell row ``i`` (s x s pixels) its number of pixels with depth
+    (``cnt``) and its first one in raster order (``fr``, ``fc``; set where cnt > 0)."""
+    H, W = valid.shape
+    cnt[:] = 0
+    for a in range(s):
+        r = i * s + a
+        if r >= H:
+            break
+        for j in range(Wc):
+            c0 = j * s
+            for b in range(s):
+                c = c0 + b
+                if c >= W:
+                    break
+                if valid[r, c]:
+                    if cnt[j] == 0:
+                        fr[j] = r
+                        fc[j] = c
+                    cnt[j] += 1
+
+
+@njit(cache=True)
 def candidate_points(cand_cells, valid, depth, s, fx, fy, cx, cy, T):
     """The pixels with depth whose cell (``//s``) is in ``cand_cells`` (flat indices
     increasing), their cells' rows and columns and their world points (:func:`back_project`).
@@ -288,6 +342,8 @@ def candidate_points(cand_cells, valid, depth, s, fx, fy, cx, cy, T):
     pix = np.empty(H * W, dtype=np.int64)
     pr = np.empty(H * W, dtype=np.int64)
     pc = np.empty(H * W, dtype=np.int64)
+    i0 = np.empty(H * W, dtype=np.int64)
+    j0 = np.empty(H * W, dtype=np.int64)
     z = np.empty(H * W)
     n = 0
     for r in range(H):
@@ -300,17 +356,16 @@ def candidate_points(cand_cells, valid, depth, s, fx, fy, cx, cy, T):
                     pix[n] = r * W + c
                     pr[n] = r
                     pc[n] = c
+                    i0[n] = i  # (the cell: no division per pixel)
+                    j0[n] = j
                     z[n] = depth[r, c]
                     n += 1
     pix = pix[:n].copy()
     pr = pr[:n].copy()
     pc = pc[:n].copy()
+    i0 = i0[:n].copy()
+    j0 = j0[:n].copy()
     z = z[:n].copy()
-    i0 = np.empty(n, dtype=np.int64)
-    j0 = np.empty(n, dtype=np.int64)
-    for q in range(n):
-        i0[q] = pr[q] // s
-        j0[q] = pc[q] // s
     return pix, i0, j0, _project(pr, pc, z, fx, fy, cx, cy, T)
 
 
@@ -362,59 +417,91 @@ def nearest_sample_pixels(PP, i0, j0, full_flat, idx_flat, P, keep_s, tol2, Hc, 
 @njit(cache=True)
 def group_pairs(ri, cj, dv, n, k, points, seeds):
     """:meth:`artimodel.vision.vector_field.Neighbours.query` after the KD-tree: the pairs
-    (seed ``ri``, point ``cj``, distance ``dv``) grouped by seed (a stable counting sort, as the
-    numpy code's stable radix argsort), each seed cut to the pairs within its k-th smallest
-    distance, and the offsets ``points[cols] - seeds[rows]``. Returns (rows, cols, dist,
-    counts, offsets)."""
+    (seed ``ri``, point ``cj``, distance ``dv``) grouped by seed (stable: as the numpy code's
+    stable radix argsort), each seed cut to the pairs within its k-th smallest distance, and
+    the offsets ``points[cols] - seeds[rows]``. Returns (rows, cols, dist, counts, offsets).
+
+    Only the seeds with more than k pairs have their distances gathered (for their k-th
+    smallest, a quickselect in place); every kept pair is then written once, in input order
+    per seed."""
     m = ri.shape[0]
-    counts = np.zeros(n, dtype=np.int64)
+    cnt = np.zeros(n, dtype=np.int64)
     for p in range(m):
-        counts[ri[p]] += 1
-    start = np.empty(n + 1, dtype=np.int64)
-    start[0] = 0
+        cnt[ri[p]] += 1
+    # the over-k seeds' distances, grouped
+    ostart = np.full(n, -1, dtype=np.int64)
+    n_over = 0
     for i in range(n):
-        start[i + 1] = start[i] + counts[i]
-    pos = start[:n].copy()
-    rows = np.empty(m, dtype=np.int64)
-    cols = np.empty(m, dtype=np.int64)
-    dist = np.empty(m, dtype=np.float64)
+        if cnt[i] > k:
+            ostart[i] = n_over
+            n_over += cnt[i]
+    kth = np.full(n, np.inf)
+    if n_over > 0:
+        buf = np.empty(n_over)
+        fill = np.zeros(n, dtype=np.int64)
+        for p in range(m):
+            i = ri[p]
+            if ostart[i] >= 0:
+                buf[ostart[i] + fill[i]] = dv[p]
+                fill[i] += 1
+        for i in range(n):
+            if ostart[i] >= 0:
+                # (the k-th smallest value: a quickselect finds the value a sort would)
+                kth[i] = _kth_in_place(buf, ostart[i], ostart[i] + cnt[i] - 1, ostart[i] + k - 1)
+    counts = np.zeros(n, dtype=np.int64)
+    n_keep = 0
     for p in range(m):
         i = ri[p]
-        q = pos[i]
-        rows[q] = i
-        cols[q] = cj[p]
-        dist[q] = dv[p]
-        pos[i] = q + 1
-    keep = np.ones(m, dtype=np.bool_)
-    n_keep = m
+        if cnt[i] <= k or dv[p] <= kth[i]:
+            counts[i] += 1
+            n_keep += 1
+    pos = np.empty(n, dtype=np.int64)
+    acc = 0
     for i in range(n):
-        c = counts[i]
-        if c > k:
-            # (the k-th smallest value: a partition finds the value a sort would, in less time)
-            kth = np.partition(dist[start[i] : start[i + 1]], k - 1)[k - 1]
-            for q in range(start[i], start[i + 1]):
-                if not dist[q] <= kth:
-                    keep[q] = False
-                    n_keep -= 1
-    if n_keep < m:
-        r2 = np.empty(n_keep, dtype=np.int64)
-        c2 = np.empty(n_keep, dtype=np.int64)
-        d2 = np.empty(n_keep, dtype=np.float64)
-        counts[:] = 0
-        j = 0
-        for q in range(m):
-            if keep[q]:
-                r2[j] = rows[q]
-                c2[j] = cols[q]
-                d2[j] = dist[q]
-                counts[rows[q]] += 1
-                j += 1
-        rows, cols, dist = r2, c2, d2
-    off = np.empty((rows.shape[0], 3))
-    for q in range(rows.shape[0]):
-        for a in range(3):
-            off[q, a] = points[cols[q], a] - seeds[rows[q], a]
+        pos[i] = acc
+        acc += counts[i]
+    rows = np.empty(n_keep, dtype=np.int64)
+    cols = np.empty(n_keep, dtype=np.int64)
+    dist = np.empty(n_keep)
+    off = np.empty((n_keep, 3))
+    for p in range(m):
+        i = ri[p]
+        if cnt[i] <= k or dv[p] <= kth[i]:
+            q = pos[i]
+            pos[i] = q + 1
+            j = cj[p]
+            rows[q] = i
+            cols[q] = j
+            dist[q] = dv[p]
+            off[q, 0] = points[j, 0] - seeds[i, 0]
+            off[q, 1] = points[j, 1] - seeds[i, 1]
+            off[q, 2] = points[j, 2] - seeds[i, 2]
     return rows, cols, dist, counts, off
+
+
+@njit(cache=True)
+def _kth_in_place(b, lo, hi, k):
+    """The value at index k (lo <= k <= hi) of ``b[lo:hi + 1]`` sorted: a quickselect that
+    reorders that slice in place."""
+    while lo < hi:
+        pivot = b[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while b[i] < pivot:
+                i += 1
+            while b[j] > pivot:
+                j -= 1
+            if i <= j:
+                b[i], b[j] = b[j], b[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return b[k]
 
 
 @njit(cache=True)
@@ -579,7 +666,7 @@ def join_fragments(pts, frag, n_frag, tol2, window):
     component of every fragment labelled in the order of its first fragment (as scipy's
     ``connected_components``)."""
     m = pts.shape[0]
-    order = np.argsort(pts[:, 0])
+    order = _argsort_stable(pts[:, 0].copy())
     xs = np.empty(m)
     for a in range(m):
         xs[a] = pts[order[a], 0]
@@ -783,3 +870,708 @@ def interval_counts_from_angles(centre, half, rows_p, rows_full, n, T, step):
         lo[p] = np.int64(np.ceil((c - half[p]) / step - 0.5))
         hi[p] = np.int64(np.floor((c + half[p]) / step - 0.5))
     return interval_counts(rows_p, lo, hi, rows_full, n, T)
+
+
+@njit(cache=True)
+def patch_width(uv, lo_u, lo_v, cell, reach):
+    """The grid part of :func:`artimodel.vision.segmentation._patch_extent`: the in-plane
+    coordinates ``uv`` (2, n) on cells of ``cell`` from their minimum (``lo_u``, ``lo_v``:
+    numpy's ``uv.min(axis=1)``, exact and vectorised), the occupied cells linked
+    8-connected across gaps of ``reach - 1`` empty cells (the labels of ``scipy.ndimage.label``
+    on the occupied grid dilated by ``_dilate_square``: components numbered by their first
+    cell in raster order, the largest by occupied cells, the first of equals), that patch's
+    cells' centroids (sums over the points in input order, as ``np.bincount``) and their width
+    (:func:`artimodel.vision.segmentation._cells_width`). Returns the width [m], 0.0 when the
+    patch has fewer than 3 cells."""
+    n = uv.shape[1]
+    u = uv[0]
+    v = uv[1]
+    i0 = np.empty(n, dtype=np.int64)
+    i1 = np.empty(n, dtype=np.int64)
+    for i in range(n):  # (simple loops: LLVM vectorises the divisions)
+        i0[i] = np.int64((u[i] - lo_u) / cell)
+    for i in range(n):
+        i1[i] = np.int64((v[i] - lo_v) / cell)
+    H = i0.max() + 1
+    W = i1.max() + 1
+    occ = np.zeros(H * W, dtype=np.bool_)
+    cnt = np.zeros(H * W, dtype=np.int64)
+    su = np.zeros(H * W)
+    sv = np.zeros(H * W)
+    for i in range(n):
+        f = i0[i] * W + i1[i]
+        occ[f] = True
+        cnt[f] += 1
+        su[f] += u[i]
+        sv[f] += v[i]
+    # the dilation of _dilate_square(occ, reach): occ at (r, c) grows (r - a, c - b) for a, b
+    # in [-(lo + reach - 1), -lo], lo = -(reach // 2)
+    lo = -(reach // 2)
+    if reach <= 1:
+        grown = occ
+    else:
+        grown = np.zeros(H * W, dtype=np.bool_)
+        for r in range(H):
+            for c in range(W):
+                if not occ[r * W + c]:
+                    continue
+                for rr in range(max(r + lo, 0), min(r + lo + reach, H)):
+                    for cc in range(max(c + lo, 0), min(c + lo + reach, W)):
+                        grown[rr * W + cc] = True
+    # 8-connected components of grown by union-find in raster order (a root is its
+    # component's first cell)
+    parent = np.arange(H * W)
+    for r in range(H):
+        for c in range(W):
+            p = r * W + c
+            if not grown[p]:
+                continue
+            if c > 0 and grown[p - 1]:
+                _union(parent, p, p - 1)
+            if r > 0:
+                q = p - W
+                if c > 0 and grown[q - 1]:
+                    _union(parent, p, q - 1)
+                if grown[q]:
+                    _union(parent, p, q)
+                if c + 1 < W and grown[q + 1]:
+                    _union(parent, p, q + 1)
+    size = np.zeros(H * W, dtype=np.int64)
+    for p in range(H * W):
+        if occ[p]:
+            size[_find(parent, p)] += 1
+    best = -1
+    for p in range(H * W):  # roots in raster order: the first of equal sizes
+        if grown[p] and parent[p] == p and (best < 0 or size[p] > size[best]):
+            best = p
+    m = size[best] if best >= 0 else 0
+    if m < 3:
+        return 0.0
+    cu = np.empty(m)
+    cv = np.empty(m)
+    k = 0
+    for p in range(H * W):
+        if occ[p] and _find(parent, p) == best:
+            cu[k] = su[p] / cnt[p]
+            cv[k] = sv[p] / cnt[p]
+            k += 1
+    return cells_width(cu, cv, cell)
+
+
+@njit(cache=True)
+def cells_width(cu, cv, cell):
+    """:func:`artimodel.vision.segmentation._cells_width` (the same operations)."""
+    m = cu.shape[0]
+    mu = 0.0
+    mv = 0.0
+    for k in range(m):
+        mu += cu[k]
+    for k in range(m):
+        mv += cv[k]
+    mu /= m
+    mv /= m
+    a = 0.0
+    b = 0.0
+    c = 0.0
+    for k in range(m):
+        x = cu[k] - mu
+        y = cv[k] - mv
+        a += x * x
+        b += x * y
+        c += y * y
+    th = 0.5 * np.arctan2(2.0 * b, a - c)
+    e0 = np.cos(th)
+    e1 = np.sin(th)
+    lo = np.inf
+    hi = -np.inf
+    for k in range(m):
+        t = (cu[k] - mu) * e0 + (cv[k] - mv) * e1
+        lo = min(lo, t)
+        hi = max(hi, t)
+    return hi - lo + cell
+
+
+@njit(cache=True)
+def plane_residuals(V, n0, n1, n2, off):
+    """Signed distances ``V @ (n0, n1, n2) + off`` of the points V (n, 3), shape (n,).
+
+    The products in plain order (``(v0 n0 + v1 n1) + v2 n2``), not BLAS's: the values may
+    differ from numpy's ``V @ normal`` in the last bit, so only decisions against a distance
+    threshold (never the values) are taken from them (a point would have to lie within an ulp
+    of the threshold to be decided otherwise)."""
+    n = V.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = V[i, 0] * n0 + V[i, 1] * n1 + V[i, 2] * n2 + off
+    return out
+
+
+@njit(cache=True)
+def plane_split_points(V, n0, n1, n2, off, dist, max_on):
+    """The plane's points in one pass: the signed distances (:func:`plane_residuals`), ``on =
+    |signed| <= dist``, the indices of ``on`` (every ``ceil(count / max_on)``-th when there
+    are more than ``max_on``, as :func:`plane_split`) and their points. Returns (signed, on,
+    on_idx, on_points)."""
+    signed = plane_residuals(V, n0, n1, n2, off)
+    on, idx = plane_split(signed, dist, max_on)
+    pts = np.empty((idx.shape[0], 3))
+    for k in range(idx.shape[0]):
+        i = idx[k]
+        pts[k, 0] = V[i, 0]
+        pts[k, 1] = V[i, 1]
+        pts[k, 2] = V[i, 2]
+    return signed, on, idx, pts
+
+
+@njit(cache=True)
+def plane_inlier_points(points, step, n0, n1, n2, off, dist, max_fit):
+    """RANSAC's refit set: the points of ``points[::step]`` within ``dist`` of the plane
+    (decided on :func:`plane_residuals`), every ``ceil(count / max_fit)``-th when there are more
+    than ``max_fit``, shape (m, 3) (C-contiguous, for the plane fit)."""
+    n = points.shape[0]
+    m = -(-n // step)
+    on = np.empty(m, dtype=np.bool_)
+    cnt = 0
+    for k in range(m):
+        i = k * step
+        b = abs(points[i, 0] * n0 + points[i, 1] * n1 + points[i, 2] * n2 + off) <= dist
+        on[k] = b
+        if b:
+            cnt += 1
+    st = 1
+    if cnt > max_fit:
+        st = -(-cnt // max_fit)
+    out = np.empty((-(-cnt // st), 3))
+    q = 0
+    j = 0
+    for k in range(m):
+        if on[k]:
+            if q % st == 0:
+                i = k * step
+                out[j, 0] = points[i, 0]
+                out[j, 1] = points[i, 1]
+                out[j, 2] = points[i, 2]
+                j += 1
+            q += 1
+    return out
+
+
+@njit(cache=True)
+def plane_inliers(points, n0, n1, n2, off, dist):
+    """``|points @ normal + off| <= dist`` (decided on :func:`plane_residuals`), shape (n,)."""
+    n = points.shape[0]
+    out = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        out[i] = abs(points[i, 0] * n0 + points[i, 1] * n1 + points[i, 2] * n2 + off) <= dist
+    return out
+
+
+@njit(cache=True)
+def searchable_points(searchable, V, Wt):
+    """The plane loop's RANSAC input: the indices of ``searchable``, their points and weights
+    (copies). Returns (idx, points, weights)."""
+    n = searchable.shape[0]
+    m = 0
+    for i in range(n):
+        if searchable[i]:
+            m += 1
+    idx = np.empty(m, dtype=np.int64)
+    P = np.empty((m, 3))
+    w = np.empty(m)
+    j = 0
+    for i in range(n):
+        if searchable[i]:
+            idx[j] = i
+            P[j, 0] = V[i, 0]
+            P[j, 1] = V[i, 1]
+            P[j, 2] = V[i, 2]
+            w[j] = Wt[i]
+            j += 1
+    return idx, P, w
+
+
+# --- the object scale (vector_field.estimate_scale) ------------------------------------------
+# LAPACK's 3 x 3 eigen-solvers cost ~3 us a matrix through numpy; these kernels use a cyclic
+# Jacobi iteration instead (the same eigenvalues and vectors to ~1e-15 relative, not the same
+# bits: the decisions taken from them, a normal within 20 degrees of an axis, a ball's second
+# principal variance, are thresholds and medians).
+
+
+@njit(cache=True)
+def _jacobi3(A, V):
+    """Eigen-decomposition of the symmetric 3 x 3 ``A`` in place (cyclic Jacobi rotations):
+    on return ``A``'s diagonal holds the eigenvalues and ``V``'s columns the eigenvectors."""
+    for i in range(3):
+        for j in range(3):
+            V[i, j] = 1.0 if i == j else 0.0
+    for _ in range(50):
+        off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
+        scale = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]
+        if off <= 1e-36 * scale or off == 0.0:
+            break
+        for p in range(2):
+            for q in range(p + 1, 3):
+                apq = A[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(3):  # A <- J^T A J
+                    akp = A[k, p]
+                    akq = A[k, q]
+                    A[k, p] = c * akp - s * akq
+                    A[k, q] = s * akp + c * akq
+                for k in range(3):
+                    apk = A[p, k]
+                    aqk = A[q, k]
+                    A[p, k] = c * apk - s * aqk
+                    A[q, k] = s * apk + c * aqk
+                for k in range(3):
+                    vkp = V[k, p]
+                    vkq = V[k, q]
+                    V[k, p] = c * vkp - s * vkq
+                    V[k, q] = s * vkp + c * vkq
+
+
+@njit(cache=True)
+def _sorted_eig3(A, V, lam, vec):
+    """Eigenvalues ``lam`` (3,) ascending and the matching eigenvectors as the columns of
+    ``vec`` (3, 3) of the symmetric ``A`` (destroyed; ``V`` scratch)."""
+    _jacobi3(A, V)
+    o0, o1, o2 = 0, 1, 2
+    d0, d1, d2 = A[0, 0], A[1, 1], A[2, 2]
+    if d1 < d0:
+        o0, o1 = o1, o0
+        d0, d1 = d1, d0
+    if d2 < d1:
+        o1, o2 = o2, o1
+        d1, d2 = d2, d1
+    if d1 < d0:
+        o0, o1 = o1, o0
+        d0, d1 = d1, d0
+    lam[0], lam[1], lam[2] = d0, d1, d2
+    for k in range(3):
+        vec[k, 0] = V[k, o0]
+        vec[k, 1] = V[k, o1]
+        vec[k, 2] = V[k, o2]
+
+
+@njit(cache=True)
+def knn_normals(points, k):
+    """PCA normals of ``points`` (n, 3) from their k nearest points (themselves included), by
+    brute force (the set ``cKDTree(points).query(points, k)`` returns): the eigenvector of the
+    smallest eigenvalue of the neighbours' scatter about their mean, shape (n, 3), sign
+    arbitrary (:func:`artimodel.vision.vector_field.estimate_normals`' values, not its bits)."""
+    n = points.shape[0]
+    k = min(k, n)
+    out = np.empty((n, 3))
+    best_d = np.empty(k)
+    best_j = np.empty(k, dtype=np.int64)
+    A = np.empty((3, 3))
+    V = np.empty((3, 3))
+    lam = np.empty(3)
+    vec = np.empty((3, 3))
+    # a sweep along the coordinate of largest range: from each point outwards in that order
+    # until the gap along it alone exceeds the k-th distance so far
+    ax = 0
+    rng_best = -1.0
+    for a in range(3):
+        lo_a = points[:, a].min()
+        hi_a = points[:, a].max()
+        if hi_a - lo_a > rng_best:
+            rng_best = hi_a - lo_a
+            ax = a
+    b1 = (ax + 1) % 3
+    b2 = (ax + 2) % 3
+    order = _argsort_stable(points[:, ax].copy())
+    xs = points[order, ax].copy()
+    for pos in range(n):
+        i = order[pos]
+        x, y, z = points[i, ax], points[i, b1], points[i, b2]
+        m = 0  # the k nearest so far, ascending (insertion into a short sorted list)
+        lo = pos - 1
+        hi = pos
+        while lo >= 0 or hi < n:
+            # the side whose next point is closer in x
+            if hi < n and (lo < 0 or xs[hi] - x <= x - xs[lo]):
+                qq = hi
+                hi += 1
+            else:
+                qq = lo
+                lo -= 1
+            dx = xs[qq] - x
+            if m == k and dx * dx > best_d[k - 1]:
+                break
+            j = order[qq]
+            dy = points[j, b1] - y
+            dz = points[j, b2] - z
+            dd = dx * dx + dy * dy + dz * dz
+            if m == k and dd >= best_d[k - 1]:
+                continue
+            q = m if m < k else k - 1
+            while q > 0 and best_d[q - 1] > dd:
+                if q < k:
+                    best_d[q] = best_d[q - 1]
+                    best_j[q] = best_j[q - 1]
+                q -= 1
+            best_d[q] = dd
+            best_j[q] = j
+            if m < k:
+                m += 1
+        sx = sy = sz = 0.0
+        for t in range(m):
+            p = best_j[t]
+            sx += points[p, 0]
+            sy += points[p, 1]
+            sz += points[p, 2]
+        mx, my, mz = sx / m, sy / m, sz / m
+        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+        for t in range(m):
+            p = best_j[t]
+            ex = points[p, 0] - mx
+            ey = points[p, 1] - my
+            ez = points[p, 2] - mz
+            a00 += ex * ex
+            a01 += ex * ey
+            a02 += ex * ez
+            a11 += ey * ey
+            a12 += ey * ez
+            a22 += ez * ez
+        A[0, 0], A[0, 1], A[0, 2] = a00, a01, a02
+        A[1, 0], A[1, 1], A[1, 2] = a01, a11, a12
+        A[2, 0], A[2, 1], A[2, 2] = a02, a12, a22
+        _sorted_eig3(A, V, lam, vec)
+        out[i, 0], out[i, 1], out[i, 2] = vec[0, 0], vec[1, 0], vec[2, 0]
+    return out
+
+
+@njit(cache=True)
+def multiscale_step(sub, near_d, near_i, rho, k):
+    """One rho of :func:`artimodel.vision.vector_field._multiscale_radius`: each seed's ball is
+    the prefix of its sorted nearest points closer than ``rho``; returns the fraction of seeds
+    whose ball holds ``k`` or more, the number of seeds with at least 6, and the median over
+    those of sqrt(3 lambda_2) (lambda_2: the ball's second principal variance; 0.0 when none)."""
+    S = near_d.shape[0]
+    K = near_d.shape[1]
+    vals = np.empty(S)
+    n_ok = 0
+    n_sat = 0
+    A = np.empty((3, 3))
+    V = np.empty((3, 3))
+    lam = np.empty(3)
+    vec = np.empty((3, 3))
+    for i in range(S):
+        c = 0
+        while c < K and near_d[i, c] < rho:
+            c += 1
+        if c >= k:
+            n_sat += 1
+        if c < 6:
+            continue
+        sx = sy = sz = 0.0
+        for j in range(c):
+            p = near_i[i, j]
+            sx += sub[p, 0]
+            sy += sub[p, 1]
+            sz += sub[p, 2]
+        mx, my, mz = sx / c, sy / c, sz / c
+        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+        for j in range(c):
+            p = near_i[i, j]
+            ex = sub[p, 0] - mx
+            ey = sub[p, 1] - my
+            ez = sub[p, 2] - mz
+            a00 += ex * ex
+            a01 += ex * ey
+            a02 += ex * ez
+            a11 += ey * ey
+            a12 += ey * ez
+            a22 += ez * ez
+        A[0, 0], A[0, 1], A[0, 2] = a00 / c, a01 / c, a02 / c
+        A[1, 0], A[1, 1], A[1, 2] = a01 / c, a11 / c, a12 / c
+        A[2, 0], A[2, 1], A[2, 2] = a02 / c, a12 / c, a22 / c
+        _sorted_eig3(A, V, lam, vec)
+        vals[n_ok] = np.sqrt(3.0 * max(lam[1], 0.0))
+        n_ok += 1
+    med = 0.0
+    if n_ok > 0:
+        xs = _sorted_copy(vals[:n_ok])
+        m = n_ok // 2
+        med = xs[m] if n_ok % 2 else (xs[m - 1] + xs[m]) / 2.0
+    return n_sat / S, n_ok, med
+
+
+@njit(cache=True)
+def neighbour_scatter(counts, dist, offsets, k):
+    """The scatter matrices of :meth:`artimodel.vision.vector_field.Neighbours.normals` from the
+    ball pairs (grouped by seed: ``counts``, ``dist``, ``offsets`` of a :class:`Neighbours`,
+    which holds each seed's nearest points within the radius, so the KD-tree query's k nearest
+    are among them): each seed's k nearest pairs' offsets about their mean, sum of outer
+    products, shape (n_seeds, 3, 3) (the eigenvectors stay LAPACK's: their signs are its
+    convention, and the cutting planes' count breaks ties by the basis they span)."""
+    n = counts.shape[0]
+    out = np.zeros((n, 3, 3))
+    best_d = np.empty(max(k, 1))
+    best_j = np.empty(max(k, 1), dtype=np.int64)
+    start = 0
+    for i in range(n):
+        m = 0
+        for p in range(start, start + counts[i]):
+            dd = dist[p]
+            if m == k and dd >= best_d[k - 1]:
+                continue
+            q = m if m < k else k - 1
+            while q > 0 and best_d[q - 1] > dd:
+                if q < k:
+                    best_d[q] = best_d[q - 1]
+                    best_j[q] = best_j[q - 1]
+                q -= 1
+            best_d[q] = dd
+            best_j[q] = p
+            if m < k:
+                m += 1
+        start += counts[i]
+        sx = sy = sz = 0.0
+        for t in range(m):
+            p = best_j[t]
+            sx += offsets[p, 0]
+            sy += offsets[p, 1]
+            sz += offsets[p, 2]
+        c = max(m, 1)
+        mx, my, mz = sx / c, sy / c, sz / c
+        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+        for t in range(m):
+            p = best_j[t]
+            ex = offsets[p, 0] - mx
+            ey = offsets[p, 1] - my
+            ez = offsets[p, 2] - mz
+            a00 += ex * ex
+            a01 += ex * ey
+            a02 += ex * ez
+            a11 += ey * ey
+            a12 += ey * ez
+            a22 += ez * ez
+        out[i, 0, 0], out[i, 0, 1], out[i, 0, 2] = a00, a01, a02
+        out[i, 1, 0], out[i, 1, 1], out[i, 1, 2] = a01, a11, a12
+        out[i, 2, 0], out[i, 2, 1], out[i, 2, 2] = a02, a12, a22
+    return out
+
+
+@njit(cache=True)
+def smooth_tensor(counts, cols, dist, directions, sigma, radius):
+    """The tensor smoothing (eq. 2) of :func:`artimodel.vision.vector_field.smooth_field` on
+    ball pairs grouped by seed: M_i = sum_j w_j v_j v_j^T / sum_j w_j, w_j = exp(-d^2 / (2
+    sigma^2)) for d <= radius; returns M's principal eigenvector (n, 3) and the coherence
+    clip(lambda_1 - lambda_2, 0, 1) (n,) (3 x 3 Jacobi: LAPACK's values, not its bits)."""
+    n = counts.shape[0]
+    out = np.empty((n, 3))
+    coh = np.empty(n)
+    A = np.empty((3, 3))
+    V = np.empty((3, 3))
+    lam = np.empty(3)
+    vec = np.empty((3, 3))
+    start = 0
+    for i in range(n):
+        ws = 0.0
+        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+        for p in range(start, start + counts[i]):
+            d = dist[p]
+            if d > radius:
+                continue
+            x = d / sigma
+            w = np.exp(-0.5 * (x * x))
+            j = cols[p]
+            v0, v1, v2 = directions[j, 0], directions[j, 1], directions[j, 2]
+            ws += w
+            a00 += w * v0 * v0
+            a01 += w * v0 * v1
+            a02 += w * v0 * v2
+            a11 += w * v1 * v1
+            a12 += w * v1 * v2
+            a22 += w * v2 * v2
+        start += counts[i]
+        ws = max(ws, 1e-12)
+        A[0, 0], A[0, 1], A[0, 2] = a00 / ws, a01 / ws, a02 / ws
+        A[1, 0], A[1, 1], A[1, 2] = a01 / ws, a11 / ws, a12 / ws
+        A[2, 0], A[2, 1], A[2, 2] = a02 / ws, a12 / ws, a22 / ws
+        _sorted_eig3(A, V, lam, vec)
+        out[i, 0], out[i, 1], out[i, 2] = vec[0, 2], vec[1, 2], vec[2, 2]
+        coh[i] = min(max(lam[2] - lam[1], 0.0), 1.0)
+    return out, coh
+
+
+@njit(cache=True)
+def tangent_split_pairs(D, rows, t1, t2, dc2):
+    """:func:`split_pairs` of the pairs' tangent coordinates ``a = D . t1[rows]``, ``b = D .
+    t2[rows]`` (numpy's ``einsum("ij,ij->i", D, take(t1, rows))``, whose sum is ``(x0 y0 + x2
+    y2) + x1 y1`` on this numpy: the same bits), without the gathered bases. Returns (a_p,
+    b_p, rows_p, s_p, rows_full)."""
+    m = D.shape[0]
+    a = np.empty(m)
+    b = np.empty(m)
+    for p in range(m):
+        r = rows[p]
+        # (einsum's order on this numpy: (x0 y0 + x2 y2) + x1 y1)
+        a[p] = (D[p, 0] * t1[r, 0] + D[p, 2] * t1[r, 2]) + D[p, 1] * t1[r, 1]
+        b[p] = (D[p, 0] * t2[r, 0] + D[p, 2] * t2[r, 2]) + D[p, 1] * t2[r, 1]
+    return split_pairs(a, b, rows, dc2)
+
+
+@njit(cache=True)
+def plane_hypotheses(tri):
+    """RANSAC's plane hypotheses of :func:`artimodel.vision.segmentation.ransac_plane` from the
+    point triples ``tri`` (m, 3, 3): the unit normals of ``cross(p1 - p0, p2 - p0)`` (numpy's
+    ``np.cross`` and ``np.linalg.norm`` operations, in their order) of the triples whose cross
+    product is longer than 1e-12, and their offsets ``-n . p0`` (``einsum``'s sum on this
+    numpy: ``(x0 y0 + x2 y2) + x1 y1``). Returns (normals (h, 3), offsets (h,))."""
+    m = tri.shape[0]
+    cr = np.empty((m, 3))
+    ln = np.empty(m)
+    h = 0
+    for t in range(m):
+        a0 = tri[t, 1, 0] - tri[t, 0, 0]
+        a1 = tri[t, 1, 1] - tri[t, 0, 1]
+        a2 = tri[t, 1, 2] - tri[t, 0, 2]
+        b0 = tri[t, 2, 0] - tri[t, 0, 0]
+        b1 = tri[t, 2, 1] - tri[t, 0, 1]
+        b2 = tri[t, 2, 2] - tri[t, 0, 2]
+        c0 = a1 * b2 - a2 * b1
+        c1 = a2 * b0 - a0 * b2
+        c2 = a0 * b1 - a1 * b0
+        cr[t, 0] = c0
+        cr[t, 1] = c1
+        cr[t, 2] = c2
+        ln[t] = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        if ln[t] > 1e-12:
+            h += 1
+    nrm = np.empty((h, 3))
+    d = np.empty(h)
+    j = 0
+    for t in range(m):
+        if ln[t] > 1e-12:
+            n0 = cr[t, 0] / ln[t]
+            n1 = cr[t, 1] / ln[t]
+            n2 = cr[t, 2] / ln[t]
+            nrm[j, 0] = n0
+            nrm[j, 1] = n1
+            nrm[j, 2] = n2
+            d[j] = -((n0 * tri[t, 0, 0] + n2 * tri[t, 0, 2]) + n1 * tri[t, 0, 1])
+            j += 1
+    return nrm, d
+
+
+@njit(cache=True)
+def voxel_means(q, points, h, max_points, dense_per_point):
+    """One voxel size of :func:`artimodel.vision.vector_field.working_cloud`: the voxel keys
+    ``floor(q / h)`` (q: the points in the grid's frame) from their minimum, ranked by a prefix
+    count over the dense key range, and when at most ``max_points`` voxels are occupied, the
+    voxels' centroids of ``points`` (sums in point order, as ``np.bincount``; voxels in key
+    order). Returns (status, n_voxels, centroids): status 0 done, 1 too many voxels, 2 the key
+    range is not dense (``n_keys > dense_per_point n + 4096``: the caller uses np.unique)."""
+    n = q.shape[0]
+    k = np.empty((n, 3), dtype=np.int64)
+    for a in range(3):
+        for i in range(n):
+            k[i, a] = np.int64(np.floor(q[i, a] / h))
+    lo = np.empty(3, dtype=np.int64)
+    dims = np.empty(3, dtype=np.int64)
+    for a in range(3):
+        mn = k[0, a]
+        mx = k[0, a]
+        for i in range(1, n):
+            v = k[i, a]
+            if v < mn:
+                mn = v
+            if v > mx:
+                mx = v
+        lo[a] = mn
+        dims[a] = mx - mn + 1
+    n_keys = dims[0] * dims[1] * dims[2]
+    empty = np.zeros((0, 3))
+    if n_keys > dense_per_point * n + 4096:
+        return 2, 0, empty
+    key = np.empty(n, dtype=np.int64)
+    occ = np.zeros(n_keys, dtype=np.bool_)
+    for i in range(n):
+        kk = ((k[i, 0] - lo[0]) * dims[1] + (k[i, 1] - lo[1])) * dims[2] + (k[i, 2] - lo[2])
+        key[i] = kk
+        occ[kk] = True
+    rank = np.empty(n_keys, dtype=np.int64)
+    r = -1
+    for j in range(n_keys):
+        if occ[j]:
+            r += 1
+        rank[j] = r
+    m = r + 1
+    if m > max_points:
+        return 1, m, empty
+    cnt = np.zeros(m, dtype=np.int64)
+    s = np.zeros((m, 3))
+    for a in range(3):
+        for i in range(n):
+            s[rank[key[i]], a] += points[i, a]
+    for i in range(n):
+        cnt[rank[key[i]]] += 1
+    for v in range(m):
+        for a in range(3):
+            s[v, a] = s[v, a] / cnt[v]
+    return 0, m, s
+
+
+@njit(cache=True)
+def weighted_rows(points, cw, u, total):
+    """RANSAC's draws by weight: the rows ``points[min(searchsorted(cw, u * total), n - 1)]``
+    for the uniform draws ``u`` (flat), shape (len(u), 3) (numpy's operations)."""
+    n = points.shape[0]
+    m = u.shape[0]
+    out = np.empty((m, 3))
+    for t in range(m):
+        i = min(_search_left(cw, u[t] * total), n - 1)
+        out[t, 0] = points[i, 0]
+        out[t, 1] = points[i, 1]
+        out[t, 2] = points[i, 2]
+    return out
+
+
+@njit(cache=True)
+def centred_distances(aa, bb, G):
+    """``sqrt(maximum(aa[:, None] + bb[None, :] - 2 G, 0))`` in one pass (the operations of
+    :func:`artimodel.vision.vector_field._nearest_sorted`, in its order: the same bits), shape
+    G.shape."""
+    S, n = G.shape
+    d = np.empty((S, n))
+    for i in range(S):
+        a = aa[i]
+        for j in range(n):
+            t = a + bb[j]
+            t -= 2.0 * G[i, j]
+            d[i, j] = np.sqrt(t if t > 0.0 else 0.0)
+    return d
+
+
+@njit(cache=True)
+def inlier_indicator32(res, d, thr):
+    """RANSAC's weighted scoring after its float32 product ``res = sub @ nrm.T`` (BLAS, kept):
+    ``|res + d| <= thr`` in float32 (numpy's operations: the same decisions bit for bit) as a
+    float32 0 / 1 matrix, the operand numpy's ``weights @ inliers`` converts the boolean to."""
+    m, h = res.shape
+    out = np.empty((m, h), dtype=np.float32)
+    for i in range(m):
+        for j in range(h):
+            out[i, j] = np.float32(1.0) if abs(res[i, j] + d[j]) <= thr else np.float32(0.0)
+    return out
+
+
+@njit(cache=True)
+def inlier_counts32(res, d, thr):
+    """:func:`inlier_indicator32` summed per hypothesis (column): the inlier counts, int64
+    (``np.count_nonzero(inliers, axis=0)``)."""
+    m, h = res.shape
+    out = np.zeros(h, dtype=np.int64)
+    for i in range(m):
+        for j in range(h):
+            if abs(res[i, j] + d[j]) <= thr:
+                out[j] += 1
+    return out

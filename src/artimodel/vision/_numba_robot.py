@@ -22,11 +22,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ._numba_sort import _argsort_stable, _search_left, _sorted_copy
+
 __all__ = [
     "best_over_links",
     "gather_boxes",
     "hypothesis_candidates",
     "in_box",
+    "object_plane",
     "prelude",
     "robot_test",
 ]
@@ -346,7 +349,7 @@ def hypothesis_candidates(sub, hit, close, lo, cell, min_nb):
     kkey = np.empty(n_kept, dtype=np.int64)
     for u in range(n_kept):
         kkey[u] = (kc[u, 0] * m + kc[u, 1]) * m + kc[u, 2]
-    kkey = np.sort(kkey)
+    kkey = _sorted_copy(kkey)
     # the kept cells and their counts (np.unique), spread over their 27 cells and summed per
     # cell (np.bincount over np.unique of the spread keys)
     ukey = np.empty(n_kept, dtype=np.int64)
@@ -371,7 +374,7 @@ def hypothesis_candidates(sub, hit, close, lo, cell, min_nb):
                     ext[e] = ukey[u] + (a * m + b) * m + c
                     w[e] = ucnt[u]
                     e += 1
-    srt = np.argsort(ext)
+    srt = _argsort_stable(ext)
     keys = np.empty(len(ext), dtype=np.int64)
     nk = 0
     s = 0
@@ -412,7 +415,7 @@ def hypothesis_candidates(sub, hit, close, lo, cell, min_nb):
             r1 = np.int64(np.floor(y / cell)) - b1
             r2 = np.int64(np.floor(z / cell)) - b2
             rkey = (r0 * m + r1) * m + r2
-            p = np.searchsorted(keys, rkey)
+            p = _search_left(keys, rkey)
             if p > nk - 1:
                 p = nk - 1
             if keys[p] == rkey:
@@ -475,3 +478,176 @@ def prelude(pts, lo, hi, vp, ax_sig, s0, s2, z0, lat_per_m, model_error):
         w = _npmax(a[u], lat[u])
         widest = _npmax(widest, w) if u > 0 else w
     return near, sub, rays, a, lat, widest
+
+
+@njit(cache=True)
+def _jacobi3(A, V):
+    """Eigen-decomposition of the symmetric 3 x 3 ``A`` in place (cyclic Jacobi rotations):
+    ``A``'s diagonal ends as the eigenvalues, ``V``'s columns as the eigenvectors."""
+    for i in range(3):
+        for j in range(3):
+            V[i, j] = 1.0 if i == j else 0.0
+    for _ in range(50):
+        off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
+        scale = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]
+        if off <= 1e-36 * scale or off == 0.0:
+            break
+        for p in range(2):
+            for q in range(p + 1, 3):
+                apq = A[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(3):
+                    akp = A[k, p]
+                    akq = A[k, q]
+                    A[k, p] = c * akp - s * akq
+                    A[k, q] = s * akp + c * akq
+                for k in range(3):
+                    apk = A[p, k]
+                    aqk = A[q, k]
+                    A[p, k] = c * apk - s * aqk
+                    A[q, k] = s * apk + c * aqk
+                for k in range(3):
+                    vkp = V[k, p]
+                    vkq = V[k, q]
+                    V[k, p] = c * vkp - s * vkq
+                    V[k, q] = s * vkp + c * vkq
+
+
+@njit(cache=True)
+def object_plane(sub, kept, cand, ax_tol, lat_tol, rays_w, model_error_m, radius, k, min_nb):
+    """:func:`artimodel.vision.robot_filter._object_plane` after its inputs: for every robot
+    point ``cand`` the ``k`` nearest kept points ``kept`` within ``radius`` (a sweep along the
+    axis of largest range; the KD-tree query's set), kept when at least ``min_nb``; their local
+    plane (3 x 3 Jacobi: the least-variance direction, LAPACK's values, not its bits) and the
+    squared normalised offset ``h^2 / w^2`` of the point from it, for the candidates whose
+    neighbours spread in two directions. Returns (cand, d2) (only decisions against the robot
+    score are taken from d2)."""
+    nk = kept.shape[0]
+    m = cand.shape[0]
+    ax = 0
+    best_rng = -1.0
+    for a in range(3):
+        lo = np.inf
+        hi = -np.inf
+        for u in range(nk):
+            v = sub[kept[u], a]
+            lo = min(lo, v)
+            hi = max(hi, v)
+        if hi - lo > best_rng:
+            best_rng = hi - lo
+            ax = a
+    key = np.empty(nk)
+    for u in range(nk):
+        key[u] = sub[kept[u], ax]
+    order = _argsort_stable(key)
+    xs = np.empty(nk)
+    for u in range(nk):
+        xs[u] = key[order[u]]
+    r2 = radius * radius
+    out_c = np.empty(m, dtype=np.int64)
+    out_d = np.empty(m)
+    bd = np.empty(k)
+    bj = np.empty(k, dtype=np.int64)
+    A = np.empty((3, 3))
+    V = np.empty((3, 3))
+    n_out = 0
+    for t in range(m):
+        i = cand[t]
+        px, py, pz = sub[i, 0], sub[i, 1], sub[i, 2]
+        x = sub[i, ax]
+        # the first kept point at or after x along the sweep axis
+        lo_i = 0
+        hi_i = nk
+        while lo_i < hi_i:
+            mid = (lo_i + hi_i) // 2
+            if xs[mid] < x:
+                lo_i = mid + 1
+            else:
+                hi_i = mid
+        left = lo_i - 1
+        right = lo_i
+        cnt = 0
+        while left >= 0 or right < nk:
+            if right < nk and (left < 0 or xs[right] - x <= x - xs[left]):
+                qq = right
+                right += 1
+            else:
+                qq = left
+                left -= 1
+            dx = xs[qq] - x
+            lim = bd[k - 1] if cnt == k else r2
+            if dx * dx > lim:
+                break
+            j = kept[order[qq]]
+            ex = sub[j, 0] - px
+            ey = sub[j, 1] - py
+            ez = sub[j, 2] - pz
+            dd = ex * ex + ey * ey + ez * ez
+            if dd >= r2 or (cnt == k and dd >= bd[k - 1]):
+                continue
+            q = cnt if cnt < k else k - 1
+            while q > 0 and bd[q - 1] > dd:
+                if q < k:
+                    bd[q] = bd[q - 1]
+                    bj[q] = bj[q - 1]
+                q -= 1
+            bd[q] = dd
+            bj[q] = j
+            if cnt < k:
+                cnt += 1
+        if cnt < min_nb:
+            continue
+        mx = my = mz = 0.0
+        for u in range(cnt):
+            j = bj[u]
+            mx += sub[j, 0]
+            my += sub[j, 1]
+            mz += sub[j, 2]
+        mx /= cnt
+        my /= cnt
+        mz /= cnt
+        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+        for u in range(cnt):
+            j = bj[u]
+            ex = sub[j, 0] - mx
+            ey = sub[j, 1] - my
+            ez = sub[j, 2] - mz
+            a00 += ex * ex
+            a01 += ex * ey
+            a02 += ex * ez
+            a11 += ey * ey
+            a12 += ey * ez
+            a22 += ez * ez
+        A[0, 0], A[0, 1], A[0, 2] = a00 / cnt, a01 / cnt, a02 / cnt
+        A[1, 0], A[1, 1], A[1, 2] = a01 / cnt, a11 / cnt, a12 / cnt
+        A[2, 0], A[2, 1], A[2, 2] = a02 / cnt, a12 / cnt, a22 / cnt
+        _jacobi3(A, V)
+        d0, d1, d2 = A[0, 0], A[1, 1], A[2, 2]
+        o0, o1, o2 = 0, 1, 2
+        if d1 < d0:
+            o0, o1 = o1, o0
+            d0, d1 = d1, d0
+        if d2 < d1:
+            o1, o2 = o2, o1
+            d1, d2 = d2, d1
+        if d1 < d0:
+            o0, o1 = o1, o0
+            d0, d1 = d1, d0
+        if not d1 >= d2 / 16.0:  # a line of points: the plane is free to turn
+            continue
+        n0, n1, n2 = V[0, o0], V[1, o0], V[2, o0]
+        h = (px - mx) * n0 + (py - my) * n1 + (pz - mz) * n2
+        a_t = ax_tol[i] - model_error_m
+        l_t = lat_tol[i] - model_error_m
+        c = rays_w[i, 0] * n0 + rays_w[i, 1] * n1 + rays_w[i, 2] * n2
+        c2 = c * c
+        w2 = a_t * a_t * c2 + l_t * l_t * (1.0 - c2) + 9.0 * d0
+        out_c[n_out] = i
+        out_d[n_out] = h * h / w2
+        n_out += 1
+    return out_c[:n_out].copy(), out_d[:n_out].copy()

@@ -77,14 +77,28 @@ frame with the PNG decoder of :mod:`artimodel.io.depth_png` and the vector-field
 and new code alternating in one process (interleaved, 24 runs, loaded 2-core machine,
 ms CPU min): car_door 40.4 -> 33.5, phone_arm 39.8 -> 32.5, synthetic L 40.2 -> 33.9.
 
-Tried and not kept: computing ``V @ normal`` in the plane loop with numba: OpenBLAS's dgemv on
-this CPU (SkylakeX kernel) rounds as ``fma(v2, n2, fma(v0, n0, v1 n1))`` (found by trying every
-order on 1e5 rows), which numba can reproduce only with an LLVM intrinsic and only for that
-kernel: another CPU's BLAS would differ. Giving the pixels deep inside the robot's samples
-their samples' decision instead of the per-pixel test. With a reach margin that keeps every
-decision (the object hypothesis needs the kept pixels within ``object_radius_m``) it saved no
-time on the 360 cached frames (the test's cost is mostly per call and per link); on the band
-alone it saved ~20 % of the test but lost 264 true object pixels (up to 0.8 % of a grasped
+Third round (issue 3's 33 ms goal with margin; every object pixel, point and skeleton node of
+the 360 cached frames unchanged bit for bit, with and without numba): the samples' first pixels
+read 2 x 2 at once for the Kinect's stride (~5x faster than the per-pixel loop); the plane
+loop's RANSAC input, signed distances, plane points and their subset for the patch width in one
+pass each (``searchable_points``, ``plane_split_points``). The signed distances are now summed
+in plain order instead of by BLAS (see below): only their decisions against
+``plane_distance_m`` and their signs are used, and a point would have to lie within an ulp of
+the threshold to be decided otherwise (none of the ~1e8 decisions of the 360 frames was);
+the plane normals themselves still come from numpy's fits on the same points. With the
+segmentation and vector-field changes, whole frame (old and new code alternating, 20 runs,
+ms CPU median, anchor 7.5 ms): car_door 32.4 -> 27.6, phone_arm 33.9 -> 27.5, synthetic L
+35.8 -> 28.8 (see the report of issue 3 for the final table).
+
+Tried and not kept: computing ``V @ normal`` in the plane loop with numba bit for bit:
+OpenBLAS's dgemv on this CPU (SkylakeX kernel) rounds as ``fma(v2, n2, fma(v0, n0, v1 n1))``
+(found by trying every order on 1e5 rows), which numba can reproduce only with an LLVM
+intrinsic and only for that kernel: another CPU's BLAS would differ (done since for the
+decisions only, above). Giving the pixels deep inside the robot's samples their samples'
+decision instead of the per-pixel test. With a reach margin that keeps every decision (the
+object hypothesis needs the kept pixels within ``object_radius_m``) it saved no time on the 360
+cached frames (the test's cost is mostly per call and per link); on the band alone it saved ~20
+% of the test but lost 264 true object pixels (up to 0.8 % of a grasped
 cabinet door).
 """
 
@@ -526,15 +540,18 @@ def object_cloud_organised(
     RV = P[robot_idx]
     bridge_ok = np.ones(len(robot_idx), dtype=bool)
     for _ in range(params.max_planes):
-        idx = np.flatnonzero(searchable)
         total = float(Wt.sum())
         need = max(params.min_plane_points, int(params.min_plane_fraction * total))
-        Ws = np.take(Wt, idx)
+        if kern is not None:
+            idx, Vs, Ws = kern.searchable_points(searchable, V, Wt)
+        else:
+            idx = np.flatnonzero(searchable)
+            Ws = np.take(Wt, idx)
         scale = total / max(float(Wt @ sub), 1e-12)
         if Ws.sum() * scale < need:
             break
         normal, off, inl = ransac_plane(
-            np.take(V, idx, axis=0),
+            Vs if kern is not None else np.take(V, idx, axis=0),
             params.plane_distance_m,
             params.ransac_iterations,
             rng,
@@ -543,17 +560,21 @@ def object_cloud_organised(
         n_in = float(Ws @ inl) * scale
         if n_in < need:
             break
-        signed = V @ normal + off  # (a BLAS product: kept in numpy, its bits are BLAS's)
         if kern is not None:
-            on_plane, on_idx = kern.plane_split(signed, params.plane_distance_m, 15000)
+            # the signed distances, the plane's points and their subset for the patch width
+            # in one pass (the products in plain order, not BLAS's: only their decisions
+            # against plane_distance_m and their signs are used)
+            signed, on_plane, on_idx, on_pts = kern.plane_split_points(
+                V, *normal.tolist(), float(off), params.plane_distance_m, 15000
+            )
         else:
+            signed = V @ normal + off
             on_plane = np.abs(signed) <= params.plane_distance_m
             on_idx = np.flatnonzero(on_plane)
             if len(on_idx) > 15000:
                 on_idx = on_idx[:: -(-len(on_idx) // 15000)]
-        extent = _patch_extent(
-            np.take(V, on_idx, axis=0), max(0.05, 2 * params.cluster_tolerance_m), normal, reach=s
-        )
+            on_pts = np.take(V, on_idx, axis=0)
+        extent = _patch_extent(on_pts, max(0.05, 2 * params.cluster_tolerance_m), normal, reach=s)
         horizontal = abs(float(normal @ up)) >= cos_up
         reason = _background_reason(extent, horizontal, on_plane, signed, normal @ up, params, Wt)
         removed = bool(reason)
@@ -768,7 +789,7 @@ def object_cloud_organised(
         input_mask=input_mask,
         robot_mask=robot_mask,
         planes=planes,
-        cluster_sizes=[int(round(v)) for v in order],
+        cluster_sizes=np.rint(order).astype(np.int64).tolist(),  # (round half to even)
         n_input=int(np.count_nonzero(valid_flat)),
         n_voxels=n_s,
         n_robot_removed=int(robot_s.sum()),

@@ -66,7 +66,10 @@ link's box points moved into its frame (still numpy matmuls, one per link); both
 robot test; the object hypothesis's cell prefilter; the best over every link. The masks are
 bit-identical to the numpy code's (the same floating-point operations in the same order; checked
 by tests/vision/test_vision_robot_numba.py and on the cached simulated recordings of issue 3);
-the object hypothesis's plane fit (KD-tree, einsum, eigh) stays numpy. Per-pose constants (the
+the object hypothesis's plane fit runs as one kernel too (``object_plane``: the k nearest kept
+points by a sweep instead of the KD-tree, their plane by a 3 x 3 Jacobi solver instead of
+LAPACK: its offsets agree to ~1e-12 and only their comparison with the robot score is used, so
+the masks are the same; ~1 ms less per arm frame). Per-pose constants (the
 stacked boxes, link origins and rotations, the pass-1 order) are cached with the pose, per-model
 ones (the stacked grids) with the links. On the image path's three calls per frame (car_door,
 phone_arm grasp frames, ~100-1800 points each) the filter takes ~0.3-0.5 ms per call instead of
@@ -685,8 +688,19 @@ def _mask_numba(
             sub, hit, close, glo, params.object_radius_m, OBJECT_MIN_NEIGHBOURS
         )
         if len(cand):
-            cand, d2_obj = _object_plane(
-                sub, kept, cand, tol, rays_w, params.model_error_m, params.object_radius_m
+            # the kept points' local planes: brute-force sweep and 3 x 3 Jacobi in one
+            # compiled pass (no KD-tree; the same decisions, see the kernel)
+            cand, d2_obj = kern.object_plane(
+                sub,
+                kept,
+                cand,
+                tol[0],
+                tol[1],
+                rays_w,
+                float(params.model_error_m),
+                float(params.object_radius_m),
+                OBJECT_NEIGHBOURS,
+                OBJECT_MIN_NEIGHBOURS,
             )
             win = np.take(score, cand) > d2_obj
             cand, d2_obj = cand[win], d2_obj[win]

@@ -30,10 +30,21 @@ refits on an even spread of at most 10k inliers (:func:`artimodel.geometry.fit_p
 grid in the plane (``scipy.ndimage.label``) instead of a KD-tree over coarse voxels (the organised
 path's reach across empty cells is a dilation by shifted ORs, :func:`_dilate_square`: the output
 of ``binary_dilation``, ~0.5 ms less per plane).
+
+With numba (:mod:`artimodel.vision._numba_kernels`, unless ``ARTIMODEL_NO_NUMBA=1``): a plane's
+patch width runs as one compiled pass over its in-plane coordinates (grid, dilation, 8-connected
+components by union-find numbered as ``scipy.ndimage.label`` numbers them, centroids, and the
+2 x 2 principal axis in closed form, which the numpy path computes the same way), and RANSAC's
+draws by weight, hypotheses, refit sets and inliers are compiled too (the fits and the scoring's
+float32 products stay numpy's: the chosen hypothesis and the fitted normals are the same bits).
+The inlier decisions are taken from distances summed in plain order, not BLAS's (the same
+decisions unless a point lies within an ulp of ``plane_distance_m``). Per frame ~2-3 ms less in
+the plane loop; the 360 cached frames' results unchanged bit for bit.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -271,40 +282,75 @@ def ransac_plane(
         tri = points[rng.integers(0, n, size=(n_iterations, 3))]
     else:
         cw = np.cumsum(weights)
-        total = cw[-1]
+        total = float(cw[-1])
+        kern = _kernels()
+        # (the numba kernel: the searches and gathers of the numpy lines, the same rows)
+        fast = kern is not None and points.flags.c_contiguous and points.dtype == np.float64
         if n <= max_score_points:
             sub, sw = points, weights
         else:
             # sorted keys: searchsorted is faster, and the order of the scoring points is moot
-            keys = np.sort(rng.random(max_score_points)) * total
-            sub = np.take(points, np.minimum(np.searchsorted(cw, keys), n - 1), axis=0)
-        tri = np.take(
-            points,
-            np.minimum(np.searchsorted(cw, rng.random((n_iterations, 3)) * total), n - 1),
-            axis=0,
-        )
-    nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    ln = np.linalg.norm(nrm, axis=1)
-    ok = ln > 1e-12
-    nrm, tri = nrm[ok] / ln[ok, None], tri[ok]
+            keys = np.sort(rng.random(max_score_points))
+            if fast:
+                sub = kern.weighted_rows(points, cw, keys, total)
+            else:
+                sub = np.take(points, np.minimum(np.searchsorted(cw, keys * total), n - 1), axis=0)
+        u = rng.random((n_iterations, 3))
+        if fast:
+            tri = kern.weighted_rows(points, cw, u.reshape(-1), total).reshape(n_iterations, 3, 3)
+        else:
+            tri = np.take(points, np.minimum(np.searchsorted(cw, u * total), n - 1), axis=0)
+    kern = _kernels()
+    if kern is not None:  # the lines below in one compiled pass (the same operations)
+        nrm, d = kern.plane_hypotheses(np.ascontiguousarray(tri, dtype=np.float64))
+    else:
+        nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        ln = np.linalg.norm(nrm, axis=1)
+        ok = ln > 1e-12
+        nrm, tri = nrm[ok] / ln[ok, None], tri[ok]
+        d = -np.einsum("ij,ij->i", nrm, tri[:, 0])
     if len(nrm) == 0:
         return np.array([0.0, 0.0, 1.0]), 0.0, np.zeros(n, dtype=bool)
-    d = -np.einsum("ij,ij->i", nrm, tri[:, 0])
     if weights is None:
         res = sub @ nrm.T  # (n_score, n_hyp) point-to-plane offsets, in place
         res += d
+        np.abs(res, out=res)
+        # (bool .sum(axis=0) is 3x slower than count_nonzero)
+        score = np.count_nonzero(res <= distance_m, axis=0)
     else:
         res = sub.astype(np.float32) @ nrm.T.astype(np.float32)
-        res += d.astype(np.float32)
-    np.abs(res, out=res)
-    inl = res <= (distance_m if weights is None else np.float32(distance_m))
-    # (bool .sum(axis=0) is 3x slower than count_nonzero)
-    score = np.count_nonzero(inl, axis=0) if sw is None else sw.astype(np.float32) @ inl
+        if kern is not None:  # the offset, |.| and the test in one pass (the same float32 ops)
+            d32, thr = d.astype(np.float32), np.float32(distance_m)
+            if sw is None:
+                score = kern.inlier_counts32(res, d32, thr)
+            else:
+                score = sw.astype(np.float32) @ kern.inlier_indicator32(res, d32, thr)
+        else:
+            res += d.astype(np.float32)
+            np.abs(res, out=res)
+            inl = res <= np.float32(distance_m)
+            score = np.count_nonzero(inl, axis=0) if sw is None else sw.astype(np.float32) @ inl
     best = int(np.argmax(score))
     normal, off = nrm[best], d[best]
     # refine on an even spread of the points (at most max_fit_points inliers are fitted anyway);
     # the inliers among all the points are counted once, with the final plane
     step = max(1, n // (4 * max_fit_points))
+    if kern is not None and points.flags.c_contiguous and points.dtype == np.float64:
+        # the lines below with the inlier decisions and the gathers in compiled passes (the
+        # fits are numpy's, on the same points)
+        for _ in range(2):
+            fit = kern.plane_inlier_points(
+                points, step, *normal.tolist(), float(off), float(distance_m), max_fit_points
+            )
+            if len(fit) < 3:
+                break
+            normal, c = _fit_plane(fit)
+            off = -float(normal @ c)
+        return (
+            normal,
+            float(off),
+            kern.plane_inliers(points, *normal.tolist(), float(off), float(distance_m)),
+        )
     spread = points[::step] if step > 1 else points
     for _ in range(2):  # least-squares refinement on the inliers
         sel = np.flatnonzero(np.abs(spread @ normal + off) <= distance_m)
@@ -406,6 +452,10 @@ def _patch_extent(
     # (2, n): in-plane coordinates about c0 (rows: reductions along contiguous memory)
     uv = Bt @ points.T
     uv -= (Bt @ c0)[:, None]
+    kern = _kernels()
+    if kern is not None:  # the grid, its patches and their centroids in one compiled pass
+        lo_u, lo_v = uv.min(axis=1).tolist()
+        return float(kern.patch_width(uv, lo_u, lo_v, float(cell), max(1, int(reach))))
     uv0 = uv - uv.min(axis=1)[:, None]
     uv0 /= cell
     ij = uv0.astype(np.int64)  # non-negative: truncation is the floor
@@ -431,11 +481,28 @@ def _patch_extent(
     w = cnt[big]
     cu = np.bincount(flat, weights=uv[0], minlength=len(occ))[big] / w
     cv = np.bincount(flat, weights=uv[1], minlength=len(occ))[big] / w
-    q = np.column_stack([cu, cv])
-    q -= q.mean(axis=0)
-    _, vec = np.linalg.eigh(q.T @ q)
-    proj = q @ vec[:, 1]
-    return float(proj.max() - proj.min() + cell)
+    return _cells_width(cu, cv, cell)
+
+
+def _cells_width(cu: NDArray[np.float64], cv: NDArray[np.float64], cell: float) -> float:
+    """Largest principal extent of a patch's cell centroids (u, v) plus one cell [m]: the
+    2 x 2 scatter's principal axis in closed form (``0.5 atan2(2 s_uv, s_uu - s_vv)``), with
+    sums in order and libm's atan2 / cos / sin, the operations of the numba kernel
+    ``cells_width`` (the same bits)."""
+    m = len(cu)
+    x, y = cu - sum(cu.tolist()) / m, cv - sum(cv.tolist()) / m
+    a, b, c = sum((x * x).tolist()), sum((x * y).tolist()), sum((y * y).tolist())
+    th = 0.5 * math.atan2(2.0 * b, a - c)
+    t = x * math.cos(th) + y * math.sin(th)
+    return float(t.max() - t.min() + cell)
+
+
+def _kernels():
+    """The numba kernels (:func:`artimodel.vision.organised.get_kernels`) unless switched off
+    (``organised.USE_NUMBA``, ``ARTIMODEL_NO_NUMBA=1``)."""
+    from . import organised as _org
+
+    return _org.get_kernels() if _org.USE_NUMBA else None
 
 
 @single_blas_thread

@@ -32,6 +32,21 @@ keys by a prefix count over their dense range instead of ``np.unique``'s sort, t
 counts and the smoothed count's minimum run as numba kernels around numpy's ``arctan2``, and
 the neighbour pairs' k-th distance is found by a partition instead of a sort.
 
+Third round (issue 3's goal with margin; the 360 cached frames' nodes unchanged bit for bit,
+with and without numba): numba kernels for the scale's brute-force PCA normals (its plane
+fraction) and each rho of the multiscale radius, the pipes' PCA normals from the ball pairs (the
+KD-tree query's k nearest are among them; the eigenvectors stay LAPACK's, whose sign convention
+the cutting planes' tie-breaking depends on), the tangent coordinates of the pairs fused with
+the interval counts' split, the tensor smoothing (eq. 2), the working cloud's dense voxel grid
+and the multiscale radius's distance matrix after its BLAS product. Where a kernel replaces
+LAPACK (3 x 3 cyclic Jacobi: the radius statistic, the plane fraction's normals, the smoothed
+field) its values agree to ~1e-14, not bit for bit; what is taken from them downstream are
+medians and thresholds (r moves by an ulp, the voxel grids, balls and cut counts built from it
+do not) and the smoothed field's in-plane tests, so the nodes come out the same. Ties in the k
+nearest (quantised depth makes exact ties) are broken by pair order here and by the KD-tree in
+the numpy path. Per pipe frame ~4-5 ms less (scale 3.7 -> 2.3, field 9.6 -> 6.5 ms on the phone
+arm).
+
 ``method="rosa"`` is the alternative estimator (Tagliasacchi et al. 2009): the least-represented
 direction of the neighbours' surface normals. It is fast and exact on tubes but undefined on a
 plate (all normals are parallel), which is why the paper's cutting plane exists.
@@ -309,6 +324,14 @@ def _plate_directions(
 # ---------------------------------------------------------------------------------------------
 
 
+def _kernels():
+    """The numba kernels (:func:`artimodel.vision.organised.get_kernels`) unless switched off
+    (``organised.USE_NUMBA``, ``ARTIMODEL_NO_NUMBA=1``)."""
+    from . import organised as _org
+
+    return _org.get_kernels() if _org.USE_NUMBA else None
+
+
 def estimate_normals(points: NDArray[np.float64], tree: cKDTree, k: int) -> NDArray[np.float64]:
     """PCA surface normals from the k nearest neighbours (in the cloud ``tree`` indexes, by
     default ``points`` itself), shape (n_points, 3) (sign arbitrary)."""
@@ -379,7 +402,13 @@ def estimate_scale(
     n = len(points)
     rng = np.random.default_rng(params.random_state)
     sub = points if n <= 400 else np.take(points, rng.choice(n, 400, replace=False), axis=0)
-    normals = estimate_normals(sub, cKDTree(sub), params.normal_neighbours)
+    kern = _kernels()
+    if kern is not None:  # brute force and a 3 x 3 Jacobi solver (~6x faster; the same values)
+        normals = kern.knn_normals(
+            np.ascontiguousarray(sub, dtype=np.float64), params.normal_neighbours
+        )
+    else:
+        normals = estimate_normals(sub, cKDTree(sub), params.normal_neighbours)
     plane_fraction = float(np.mean(np.abs(normals @ frame[2]) >= np.cos(np.radians(20.0))))
     thin = extent[2] <= 0.25 * max(extent[1], 1e-9)
     r = (
@@ -443,9 +472,15 @@ def _nearest_sorted(
     """
     c = _mean0(cloud)  # centred: |a|^2 + |b|^2 - 2 a.b keeps ~1e-12 relative accuracy
     a, b = seeds - c, cloud - c
-    d2 = np.einsum("ij,ij->i", a, a)[:, None] + np.einsum("ij,ij->i", b, b)[None, :]
-    d2 -= 2.0 * (a @ b.T)
-    d = np.sqrt(np.maximum(d2, 0.0))
+    kern = _kernels()
+    if kern is not None:  # the lines below after the BLAS product in one pass (the same bits)
+        d = kern.centred_distances(
+            np.einsum("ij,ij->i", a, a), np.einsum("ij,ij->i", b, b), a @ b.T
+        )
+    else:
+        d2 = np.einsum("ij,ij->i", a, a)[:, None] + np.einsum("ij,ij->i", b, b)[None, :]
+        d2 -= 2.0 * (a @ b.T)
+        d = np.sqrt(np.maximum(d2, 0.0))
     k = min(k, d.shape[1])
     if k < d.shape[1]:
         idx = np.argpartition(d, k - 1, axis=1)[:, :k]
@@ -486,28 +521,26 @@ def _multiscale_radius(
     nn1 = near_d[:, 1] if near_d.shape[1] > 1 else np.full(len(seeds), np.inf)
     rho = max(6.0 * _median(nn1), diag / 500.0, 1e-4)
     r = rho
+    kern = _kernels()
     for _ in range(20):
-        valid = near_d < rho
-        cnt = valid.sum(axis=1)
-        if np.mean(cnt >= k) > 0.1 and len(sub) > k + 10:
-            # balls saturated: thin the cloud at random (keeps the statistic) and redo this rho
-            sub = np.take(sub, rng.choice(len(sub), len(sub) // 3, replace=False), axis=0)
-            near_d, near_i = _nearest_sorted(seeds, sub, k)
-            continue
-        ok = cnt >= 6
-        if not ok.any():
-            break
-        if ok.all():
-            vk, ik, ck = valid, near_i, cnt
+        if kern is not None:
+            # the lines below in one compiled pass (a 3 x 3 Jacobi solver for LAPACK's: the
+            # same r to ~1e-15)
+            sat, n_ok, r_new = kern.multiscale_step(sub, near_d, near_i, float(rho), k)
+            if sat > 0.1 and len(sub) > k + 10:
+                sub = np.take(sub, rng.choice(len(sub), len(sub) // 3, replace=False), axis=0)
+                near_d, near_i = _nearest_sorted(seeds, sub, k)
+                continue
+            if n_ok == 0:
+                break
         else:
-            vk, ik, ck = valid[ok], near_i[ok], cnt[ok]
-        w = vk.astype(float)
-        q = np.take(sub, np.where(vk, ik, 0), axis=0)
-        mean = np.matmul(w[:, None, :], q)[:, 0, :] / ck[:, None]
-        q = (q - mean[:, None]) * w[..., None]
-        cov = np.matmul(q.transpose(0, 2, 1), q) / ck[:, None, None]
-        lam = np.linalg.eigvalsh(cov)
-        r_new = _median(np.sqrt(3.0 * np.clip(lam[:, 1], 0, None)))
+            r_new = _multiscale_numpy(sub, near_d, near_i, rho, k)
+            if r_new is None:
+                sub = np.take(sub, rng.choice(len(sub), len(sub) // 3, replace=False), axis=0)
+                near_d, near_i = _nearest_sorted(seeds, sub, k)
+                continue
+            if r_new is False:
+                break
         rho_new = 3.0 * r_new
         if abs(rho_new - rho) <= 0.03 * rho:
             return r_new
@@ -516,6 +549,31 @@ def _multiscale_radius(
             break
         rho = min(rho_new, diag)
     return r
+
+
+def _multiscale_numpy(sub, near_d, near_i, rho: float, k: int):
+    """One rho of :func:`_multiscale_radius` (numpy): None when the balls are saturated (the
+    caller thins the cloud), False when no ball holds 6 points, else the median of sqrt(3
+    lambda_2)."""
+    valid = near_d < rho
+    cnt = valid.sum(axis=1)
+    if np.mean(cnt >= k) > 0.1 and len(sub) > k + 10:
+        # balls saturated: thin the cloud at random (keeps the statistic) and redo this rho
+        return None
+    ok = cnt >= 6
+    if not ok.any():
+        return False
+    if ok.all():
+        vk, ik, ck = valid, near_i, cnt
+    else:
+        vk, ik, ck = valid[ok], near_i[ok], cnt[ok]
+    w = vk.astype(float)
+    q = np.take(sub, np.where(vk, ik, 0), axis=0)
+    mean = np.matmul(w[:, None, :], q)[:, 0, :] / ck[:, None]
+    q = (q - mean[:, None]) * w[..., None]
+    cov = np.matmul(q.transpose(0, 2, 1), q) / ck[:, None, None]
+    lam = np.linalg.eigvalsh(cov)
+    return _median(np.sqrt(3.0 * np.clip(lam[:, 1], 0, None)))
 
 
 #: working_cloud ranks its voxel keys by a prefix count over the key range when the range holds
@@ -549,7 +607,23 @@ def working_cloud(
     _, _, vt = np.linalg.svd(sub, full_matrices=False)
     q = (points - c) @ vt.T
     w = points
+    kern = _kernels()
     for _ in range(20):
+        if kern is not None:
+            # the dense-key branch below in one compiled pass (the same operations; np.unique
+            # of a sparse key range stays numpy's)
+            status, n_vox, cen = kern.voxel_means(
+                q,
+                np.ascontiguousarray(points, dtype=np.float64),
+                h,
+                max_points,
+                _DENSE_KEYS_PER_POINT,
+            )
+            if status == 0:
+                return cen, h
+            if status == 1:
+                h *= max(1.1, (n_vox / max_points) ** 0.5 * 0.98)
+                continue
         keys3 = np.floor(q / h).astype(np.int64)
         keys3 -= keys3.min(axis=0)
         dims = keys3.max(axis=0) + 1
@@ -703,6 +777,14 @@ class Neighbours:
         """PCA normals from the k nearest neighbours within the radius, shape (n_seeds, 3)."""
         data = np.asarray(self.tree.data)
         k = min(k, len(data))
+        kern = _kernels()
+        if kern is not None and self.counts.max(initial=0) >= k:
+            # the scatter matrices from the ball pairs (each seed's nearest points within the
+            # radius: the query's k nearest are among them), without the KD-tree query
+            M = kern.neighbour_scatter(
+                np.ascontiguousarray(self.counts, dtype=np.int64), self.dist, self.offsets, k
+            )
+            return np.linalg.eigh(M)[1][:, :, 0]
         dist, idx = self.tree.query(self.seeds, k=k, distance_upper_bound=self.radius_m, workers=1)
         valid = np.isfinite(np.atleast_2d(dist.T).T)
         idx = np.where(valid, np.atleast_2d(idx.T).T, 0)
@@ -764,15 +846,29 @@ def cutting_plane_field(
         cnt = nb.row_sum((np.abs(D @ v.T) <= d_c).astype(np.float32))  # (n, T), exact counts
         return v[np.argmin(cnt, axis=1)], R, d_c
     t1, t2 = _tangent_basis(normals)
-    a = np.einsum("ij,ij->i", D, np.take(t1, nb.rows, axis=0))
-    b = np.einsum("ij,ij->i", D, np.take(t2, nb.rows, axis=0))
-    count = _interval_counts(a, b, nb.rows, nb.n_seeds, d_c, params.n_candidates)
+    kern = _kernels()
+    if kern is not None:
+        # the tangent coordinates and the split of _interval_counts in one compiled pass
+        split = kern.tangent_split_pairs(
+            np.ascontiguousarray(D, dtype=np.float64),
+            np.ascontiguousarray(nb.rows, dtype=np.int64),
+            np.ascontiguousarray(t1),
+            np.ascontiguousarray(t2),
+            d_c * d_c,
+        )
+        count = _interval_counts(None, None, nb.rows, nb.n_seeds, d_c, params.n_candidates, split)
+    else:
+        a = np.einsum("ij,ij->i", D, np.take(t1, nb.rows, axis=0))
+        b = np.einsum("ij,ij->i", D, np.take(t2, nb.rows, axis=0))
+        count = _interval_counts(a, b, nb.rows, nb.n_seeds, d_c, params.n_candidates)
     th = _argmin_circular(count, params.n_refine)
     v = np.cos(th)[:, None] * t1 + np.sin(th)[:, None] * t2
     return v, R, d_c
 
 
-def _interval_counts(a, b, rows, n: int, d_c: float, n_bins: int) -> NDArray[np.float64]:
+def _interval_counts(
+    a, b, rows, n: int, d_c: float, n_bins: int, split: tuple | None = None
+) -> NDArray[np.float64]:
     """Exact inlier counts of the cutting planes through each point for normals
     v(theta) = cos(theta) t1 + sin(theta) t2, theta on a grid of ``n_bins`` over [0, pi).
 
@@ -790,6 +886,10 @@ def _interval_counts(a, b, rows, n: int, d_c: float, n_bins: int) -> NDArray[np.
     n : int
         Number of points.
 
+    split : tuple, optional
+        The numba kernels' split of the pairs (``split_pairs`` / ``tangent_split_pairs``),
+        when already computed (``a`` and ``b`` are then not used).
+
     Returns
     -------
     count : ndarray, shape (n, n_bins)
@@ -803,12 +903,14 @@ def _interval_counts(a, b, rows, n: int, d_c: float, n_bins: int) -> NDArray[np.
     kern = _org.get_kernels() if _org.USE_NUMBA else None
     if kern is not None:
         # the lines below but the two arctan2 (numpy's own, vectorised) in two compiled passes
-        a_p, b_p, rows_p, s_p, rows_full = kern.split_pairs(
-            np.ascontiguousarray(a, dtype=np.float64),
-            np.ascontiguousarray(b, dtype=np.float64),
-            np.ascontiguousarray(rows, dtype=np.int64),
-            d_c * d_c,
-        )
+        if split is None:
+            split = kern.split_pairs(
+                np.ascontiguousarray(a, dtype=np.float64),
+                np.ascontiguousarray(b, dtype=np.float64),
+                np.ascontiguousarray(rows, dtype=np.int64),
+                d_c * d_c,
+            )
+        a_p, b_p, rows_p, s_p, rows_full = split
         return kern.interval_counts_from_angles(
             np.arctan2(b_p, a_p), np.arctan2(d_c, s_p), rows_p, rows_full, n, T, step
         )
@@ -1114,6 +1216,17 @@ def smooth_field(
     n = len(points)
     if nb is not None and nb.radius_m >= radius_m:
         # reuse the field's ball neighbourhoods (they contain the d_s ball)
+        kern = _kernels()
+        if kern is not None and mode == "tensor":
+            # the lines below in one compiled pass (3 x 3 Jacobi for LAPACK: the same values)
+            return kern.smooth_tensor(
+                np.ascontiguousarray(nb.counts, dtype=np.int64),
+                np.ascontiguousarray(nb.cols, dtype=np.int64),
+                nb.dist,
+                np.ascontiguousarray(directions, dtype=np.float64),
+                float(sigma_m),
+                float(radius_m),
+            )
         w = np.exp(-0.5 * (nb.dist / sigma_m) ** 2)
         w[nb.dist > radius_m] = 0.0
         vj = np.take(directions, nb.cols, axis=0)
