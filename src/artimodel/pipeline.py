@@ -71,7 +71,8 @@ class BuildParams:
     refine_trace_joints : bool
         Refine the joints found on the skeleton node traces on the object clouds themselves
         (``kinematics.refine``: the moving link is rigid, while skeleton nodes slide along it),
-        single joints only. They are the model's joints when there are no demonstrations.
+        and seek a moving part on the clouds alone when the traces show none. They are the
+        model's joints when there are no demonstrations.
     hand_slip : bool
         Refit the demonstrated joint's axis with a hand drift per demonstration that is linear
         in time (``kinematics.slip``): a grasp sliding along a door's handle tilts a plane fitted
@@ -143,10 +144,15 @@ class BuildReport:
         the frames taken before the demonstration started).
     trace_analysis : artimodel.kinematics.TraceAnalysis or None
     vision_joint_count : int or None
-        Joint count from the skeleton node traces alone (``kinematics.analyse_traces``), before
-        the demonstrations are consulted; None without traces.
+        Joint count from vision alone, before the demonstrations are consulted: the skeleton
+        node traces' (``kinematics.analyse_traces``, eq. 3; ``trace_analysis.count`` keeps it),
+        unless the refinement on the object clouds finds one rigidly moving part where the
+        traces put a chain (``RefineInfo.chain_failed``), or the clouds alone show a moving part
+        where the traces show none (notes say so); None without either.
     trace_joints : list of Joint
-        Joints fitted to the skeleton node traces (vision only).
+        The vision-only joints: fitted to the skeleton node traces and refined on the object
+        clouds, or, when the traces show no moving link, found on the object clouds alone
+        (``refine_joints_from_clouds`` without a coarse joint; a note says so).
     demo_fit : artimodel.kinematics.JointFit or None
         Joint fitted to the demonstrations' end-effector trajectories.
     demo_path_score : float
@@ -284,6 +290,45 @@ def _grasp_points(joints: list[Joint], demos: list, state: NDArray) -> dict[int,
     return {0: out}
 
 
+def _joint_from_clouds(
+    rep: BuildReport, seen: NDArray[np.int64], eye: NDArray[np.float64], params: BuildParams
+) -> tuple[list[Joint], NDArray[np.float64] | None]:
+    """The vision-only joint from the object clouds alone, for when the skeleton node traces show
+    none: ``kinematics.refine_joints_from_clouds`` without a coarse joint, on three random
+    subsamples of the moving points that must agree (``n_trials=3``). Returns the joints and the
+    states of the ``seen`` frames, shape (n_seen, n_joints); ([], None) with a note in ``rep``
+    when the clouds show no consistent moving part."""
+    from .kinematics import refine_joints_from_clouds
+
+    clouds = [rep.observations[k].points for k in seen]
+    if sum(len(c) > 0 for c in clouds) < 3:
+        return [], None
+    try:
+        joints, states, info = refine_joints_from_clouds(
+            [],
+            clouds,
+            None,
+            view_point=eye,
+            random_state=params.random_state,
+            return_info=True,
+            n_trials=3,
+        )
+    except KinematicsError as exc:
+        rep.notes.append(f"the node traces show no moving link, nor do the object clouds: {exc}")
+        return [], None
+    if not info.refined:
+        rep.notes.append(
+            f"the node traces show no moving link, nor do the object clouds: {info.reason}"
+        )
+        return [], None
+    rep.notes.append(
+        "the node traces show no moving link; the object clouds show one: a "
+        f"{joints[0].type.value} joint (three random subsamples agree within "
+        f"{info.axis_spread_deg:.1f} deg)"
+    )
+    return joints, states
+
+
 def build_model(
     recording,
     name: str | None = None,
@@ -416,6 +461,15 @@ def build_model(
                 not_refined = str(exc)
             rep.timings["refine"] = time.perf_counter() - t_ref
             if not_refined is None:
+                if rinfo.chain_failed:
+                    # the clouds show one rigidly moving part where the node traces put a chain
+                    # (a skeleton line that flips across the object as a door opens)
+                    rep.notes.append(
+                        f"node traces suggest {len(rep.trace_joints)} moving links, but the "
+                        f"object clouds show one ({rinfo.chain_failed}): vision-only joint count "
+                        f"{len(refined)}"
+                    )
+                    rep.vision_joint_count = len(refined)
                 rep.trace_joints = refined
                 rep.trace_analysis.joints = refined
                 rep.trace_analysis.frame_states = refined_states
@@ -424,8 +478,20 @@ def build_model(
     else:
         rep.notes.append(
             f"skeletons in {n_seen} frame(s) only (rest frames aside): no node traces, no joint "
-            "count from vision; the joint comes from the demonstrations alone"
+            "count from vision"
         )
+    vision_states = None if rep.trace_analysis is None else rep.trace_analysis.frame_states
+    if not rep.trace_joints and params.refine_trace_joints:
+        # the skeleton does not move where a part of the object does (a drawer below a tall
+        # cabinet's body line): the moving part sought on the object clouds alone
+        t_ref = time.perf_counter()
+        found, vision_states = _joint_from_clouds(rep, seen, eye, params)
+        rep.timings["refine"] = time.perf_counter() - t_ref
+        if found:
+            rep.trace_joints = found
+            rep.vision_joint_count = len(found)
+    if not rep.trace_joints and demos:
+        rep.notes.append("no joint from vision: the joint comes from the demonstrations alone")
     report(progress, "joints", 0.5)
     joints: list[Joint]
     if n_joints > 1 and single_explains:
@@ -467,8 +533,8 @@ def build_model(
     frame_states = None
     if len(joints) == 1 and demos and joints[0].type is not JointType.RIGID:
         frame_states = _frame_states_from_demo(recording, joints[0], t_frames)
-    if frame_states is None and rep.trace_analysis is not None:
-        fs_seen = np.asarray(rep.trace_analysis.frame_states, dtype=float).reshape(len(seen), -1)
+    if frame_states is None and vision_states is not None and rep.trace_joints:
+        fs_seen = np.asarray(vision_states, dtype=float).reshape(len(seen), -1)
         frame_states = np.full((len(idx), fs_seen.shape[1]), np.nan)
         frame_states[seen] = fs_seen  # rest frames: unknown from the traces
         if frame_states.shape[1] != len(joints):

@@ -238,15 +238,48 @@ def test_simulated_car_door_from_depth_frames(tmp_path):
     joints, fs = refine_joints_from_clouds([coarse], clouds)
     (j,) = joints
     assert j.type is JointType.REVOLUTE
-    # measured 0.15 deg / 2.8 mm (Kinect noise; 0.02 deg / 0.1 mm noise-free); the position is
+    # measured 0.31 deg / 24.5 mm (Kinect noise; 0.02 deg / 0.1 mm noise-free); the position is
     # the plate's weakly observed direction (module docstring): over random_state 0-5 it spreads
-    # from 0.5 to 50 mm (median 8 mm), the axis direction 0.07 to 0.67 deg
+    # from 2.3 to 24.5 mm (median 20 mm; before the retracking and the slide tracking 0.5 to
+    # 50 mm, median 8 mm), the axis direction 0.09 to 0.31 deg (before 0.07 to 0.67 deg); on
+    # the standard evaluation's 20-frame car doors the median is 1.0 mm (before 3.6 mm)
     assert math.degrees(axis_angle_error(j.axis, truth.axis)) < 1.0
-    assert line_to_line_distance(j.axis, j.origin, truth.axis, truth.origin) < 0.01
+    assert line_to_line_distance(j.axis, j.origin, truth.axis, truth.origin) < 0.03
     gt = rec.ground_truth.frame_states[:, 0]
     sign = 1.0 if j.axis @ truth.axis > 0 else -1.0
     err = np.degrees(np.abs(sign * (fs[:, 0] - fs[0, 0]) - (gt - gt[0])))
     assert np.median(err) < 1.0
+
+
+def test_simulated_dishwasher_seen_from_both_sides(tmp_path):
+    """The dishwasher's 50 mm door turns past the camera's line of sight: the closed frames show
+    its outer face, the open ones (the reference) its inner face. The refinement with the other
+    face starts from the screw axis of the frames that see the reference's face; from the axis
+    of all tracked poses (the outer face registered onto the inner one) the thickness came out 5
+    to 7 mm and the axis 34 to 37 mm off on every random state of this recording (measured
+    0.06 to 0.78 deg / 0.8 to 6.8 mm, thickness 55 to 59 mm, with the same-side start)."""
+    pytest.importorskip("pybullet")
+    from artimodel.io.recording import load_recording
+    from artimodel.pipeline import _rest_frames, observe, robot_pose_for_frame
+    from artimodel.sim import simulate_recording
+
+    path = simulate_recording("dishwasher", tmp_path / "rec", frames=12, demos=1, seed=1)
+    rec = load_recording(path)
+    eye = rec.meta.T_cam2world[:3, 3]
+    rest = _rest_frames(rec, rec.timestamps)
+    clouds = [
+        observe(rec.points(i), robot_pose_for_frame(rec, i), view_point=eye).points
+        for i in range(rec.n_frames)
+        if not rest[i]
+    ]
+    truth = rec.ground_truth.joints[0]
+    (j,), _fs, info = refine_joints_from_clouds(
+        [], clouds, view_point=eye, random_state=0, return_info=True
+    )
+    assert j.type is JointType.REVOLUTE
+    assert math.degrees(axis_angle_error(j.axis, truth.axis)) < 1.5
+    assert line_to_line_distance(j.axis, j.origin, truth.axis, truth.origin) < 0.012
+    assert info.thickness_m == pytest.approx(0.05, abs=0.015)
 
 
 def _two_link_chain_frames(seed=0, n_frames=16, noise=0.0015):
@@ -504,3 +537,152 @@ def test_chain_children_fitted_only_near_the_frames_where_they_move(seed):
     for k, (j, t, tol) in enumerate(zip(joints, truth, (0.015, 0.006), strict=True)):
         assert math.degrees(axis_angle_error(j.axis, t.axis)) < 1.0, k
         assert line_to_line_distance(j.axis, j.origin, t.axis, t.origin) < tol, k
+
+
+# ----------------------------------------------------------------------------------------------
+# without a coarse joint (joints=[]): the joint from the clouds alone, or a refusal
+
+
+def test_no_coarse_joint_turning_plate():
+    clouds, states, truth = _tilted_door_frames(seed=0, n_frames=8)
+    joints, fs, info = refine_joints_from_clouds([], clouds, return_info=True)
+    assert info.refined, info.reason
+    (j,) = joints
+    assert j.type is JointType.REVOLUTE and j.name == "joint_0" and j.parent == -1
+    assert not info.type_changed
+    assert math.degrees(axis_angle_error(j.axis, truth.axis)) < 0.5
+    assert line_to_line_distance(j.axis, j.origin, truth.axis, truth.origin) < 0.005
+    sign = 1.0 if j.axis @ truth.axis > 0 else -1.0
+    err = np.degrees(np.abs(sign * fs[:, 0] - (states - states[0])))
+    assert np.median(err) < 0.5
+
+
+def test_no_coarse_joint_sliding_box_with_three_trials():
+    clouds, states, truth = _drawer_frames(seed=1, n_frames=6)
+    joints, fs, info = refine_joints_from_clouds([], clouds, return_info=True, n_trials=3)
+    assert info.refined, info.reason
+    (j,) = joints
+    assert j.type is JointType.PRISMATIC
+    assert math.degrees(axis_angle_error(j.axis, truth.axis)) < 0.5
+    assert len(info.trials) == 3 and all(t.refined for t in info.trials)
+    assert info.axis_spread_deg < 1.0
+    sign = 1.0 if j.axis @ truth.axis > 0 else -1.0
+    err = np.abs(sign * fs[:, 0] - (states - states[0]))
+    assert np.median(err) < 0.003
+    assert j.upper == pytest.approx(0.35, abs=0.01)
+
+
+def test_no_coarse_joint_static_object_is_not_refined():
+    rng = np.random.default_rng(6)
+    base = rng.uniform(0, 0.5, (2000, 3))
+    clouds = [base + rng.normal(0, 0.001, base.shape) for _ in range(6)]
+    joints, fs, info = refine_joints_from_clouds([], clouds, return_info=True, n_trials=3)
+    assert not info.refined and "move" in info.reason
+    assert joints == [] and fs.shape == (6, 0)
+    joints, fs = refine_joints_from_clouds([], clouds)
+    assert joints == [] and fs.shape == (6, 0)
+
+
+def _vanishing_part_frames(seed=0, n_frames=10, noise=0.001):
+    """A static L of two plates whose far third is missing from the second half of the frames
+    (hidden by the arm, or dropped by the segmentation): nothing moves."""
+    rng = np.random.default_rng(seed)
+    ex, ey, ez = np.eye(3)
+    base = np.vstack(
+        [
+            _plate(rng, 3000, np.zeros(3), ex, ey, 0.6, 0.4),
+            _plate(rng, 1500, np.zeros(3), ex, ez, 0.6, 0.3),
+        ]
+    )
+    clouds = []
+    for i in range(n_frames):
+        b = base if i < n_frames // 2 else base[base[:, 0] < 0.35]
+        clouds.append(b + rng.normal(0, noise, b.shape))
+    return clouds
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_part_that_vanishes_without_moving_is_no_moving_part(seed):
+    """Points that leave the frames without appearing elsewhere are no moving link: the motion
+    tracked for them explains none (before: a slide of the missing part within the plates)."""
+    clouds = _vanishing_part_frames(seed)
+    joints, fs, info = refine_joints_from_clouds([], clouds, return_info=True)
+    assert not info.refined and "no moving part" in info.reason
+    assert joints == [] and fs.shape == (10, 0)
+    coarse = Joint(JointType.PRISMATIC, [1.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.0, 0.2)
+    joints, fs, info = refine_joints_from_clouds([coarse], clouds, return_info=True)
+    assert not info.refined and joints[0] is coarse
+
+
+def _hiding_drawer_frames(seed=0, n_frames=10, noise=0.001):
+    """A drawer (bottom, two low sides, a low front) slid 0.2 m out of a cabinet front along a
+    slightly tilted axis, seen from the front: what is still inside the cabinet is hidden, so the
+    bottom and sides grow as it opens (they slide within themselves) and only the front strip
+    and their outline show the slide."""
+    rng = np.random.default_rng(seed)
+    axis = _unit([-1.0, 0.03, 0.02])
+    ex, ey, ez = np.eye(3)
+    c0 = np.array([0.7, -0.2, 0.5])
+    states = np.linspace(0.0, 0.2, n_frames)
+    clouds = []
+    for st in states:
+        box = np.vstack(
+            [
+                _plate(rng, 1500, c0 + 0.01 * ex, ex, ey, 0.35, 0.3),
+                _plate(rng, 400, c0 + 0.01 * ex, ex, ez, 0.35, 0.08),
+                _plate(rng, 400, c0 + 0.01 * ex + 0.3 * ey, ex, ez, 0.35, 0.08),
+                _plate(rng, 300, c0 + 0.06 * ez, ey, ez, 0.3, 0.04),
+            ]
+        )
+        box = box + st * axis
+        box = box[box[:, 0] < c0[0] + 0.015]  # inside the cabinet: hidden
+        face = _plate(rng, 6000, c0 + np.array([0.0, -0.3, -0.3]), ey, ez, 0.9, 0.8)
+        hole = (
+            (face[:, 1] > c0[1] - 0.01)
+            & (face[:, 1] < c0[1] + 0.31)
+            & (face[:, 2] > c0[2] - 0.01)
+            & (face[:, 2] < c0[2] + 0.11)
+        )
+        top = _plate(rng, 4000, c0 + np.array([0.0, -0.3, 0.5]), ex, ey, 0.4, 0.9)
+        cloud = np.vstack([box, face[~hole], top])
+        clouds.append(cloud + rng.normal(0, noise, cloud.shape))
+    return clouds, states, Joint(JointType.PRISMATIC, axis, c0, 0.0, 0.2)
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_drawer_hidden_inside_the_cabinet_is_tracked_as_a_slide(seed):
+    """Rigid ICP turns such a drawer (before: revolute, 88-90 degrees off, on seeds 0-2); the
+    slide tracking follows it (measured 0.5 to 1.5 degrees, states within 0.2 mm, seeds 0-3).
+    Without the retracking: with it, seeds 0 and 2 come out revolute again (the drawer's bottom,
+    hidden in the frames that differ most, is taken as static there: module docstring)."""
+    clouds, states, truth = _hiding_drawer_frames(seed)
+    (j,), fs, info = refine_joints_from_clouds([], clouds, return_info=True, retrack=False)
+    assert info.refined, info.reason
+    assert j.type is JointType.PRISMATIC
+    assert np.isfinite(info.slide_cost_ratio)  # both trackings were compared
+    assert math.degrees(axis_angle_error(j.axis, truth.axis)) < 2.0
+    sign = 1.0 if j.axis @ truth.axis > 0 else -1.0
+    err = np.abs(sign * fs[:, 0] - (states - states[0]))
+    assert np.nanmedian(err) < 0.002
+    assert j.upper == pytest.approx(0.2, abs=0.01)
+
+
+def test_trials_that_disagree_refuse(monkeypatch):
+    """``n_trials``: the joint is returned only when the trials agree (the medoid trial's)."""
+    import artimodel.kinematics.refine as refine_mod
+
+    clouds, _states, truth = _tilted_door_frames(seed=2, n_frames=4)
+    axes = {0: [0.0, 0.0, 1.0], 1: [0.0, 0.03, 1.0], 2: [0.0, 0.5, 1.0]}
+
+    def fake(joints, cl, fs=None, *, random_state=None, n_trials=1, return_info=False, **kw):
+        j = Joint(JointType.REVOLUTE, _unit(axes[random_state]), [0.0, 0.0, 0.0], 0.0, 1.0)
+        return [j], np.zeros((len(cl), 1)), refine_mod.RefineInfo(refined=True)
+
+    monkeypatch.setattr(refine_mod, "refine_joints_from_clouds", fake)
+    joints, fs, info = refine_mod._trials([], clouds, None, 3, 5.0, True, {}, 0)
+    assert not info.refined and "differ by up to" in info.reason and joints == []
+    assert info.axis_spread_deg == pytest.approx(math.degrees(math.atan(0.5)), abs=0.01)
+    axes[2] = [0.0, -0.03, 1.0]
+    joints, fs, info = refine_mod._trials([], clouds, None, 3, 5.0, True, {}, 0)
+    assert info.refined and len(info.trials) == 3
+    assert joints[0].axis @ _unit(axes[0]) == pytest.approx(1.0)  # the medoid

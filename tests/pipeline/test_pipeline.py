@@ -96,3 +96,24 @@ def test_frames_without_object_fall_back_to_the_demonstrations(car_door_recordin
     assert model.force_policy is not None
     assert any("no skeleton in frames" in n for n in report.notes)
     assert any("demonstrations alone" in n for n in report.notes)
+
+
+def test_joint_from_the_clouds_when_the_node_traces_show_none(car_door_recording, monkeypatch):
+    """When the skeleton node traces give no joint (a drawer below a tall cabinet's body line),
+    the vision-only joint is sought on the object clouds alone: here the car door's hinge."""
+    import artimodel.kinematics as kin
+    from artimodel.errors import KinematicsError
+
+    def no_joint(*args, **kwargs):
+        raise KinematicsError("no joint in the node traces (test)")
+
+    monkeypatch.setattr(kin, "analyse_traces", no_joint)
+    import artimodel.pipeline as pipeline
+
+    _model, report = pipeline.build_model(car_door_recording)
+    gt = car_door_recording.ground_truth.joints[0]
+    assert report.vision_joint_count == 1 and len(report.trace_joints) == 1
+    j = report.trace_joints[0]
+    assert j.type is JointType.REVOLUTE
+    assert math.degrees(axis_angle_error(j.axis, gt.axis)) <= 1.0
+    assert any("the object clouds show one" in n for n in report.notes)

@@ -10,28 +10,94 @@ uses that in three stages:
    is *moving* when it lies farther than ``3 voxels`` from the clouds of the frames that differ most
    from the reference (median over three of them, so one frame's occlusion by the arm does not
    decide). Points that no motion moves (on a revolute axis, on a drawer's side walls that slide
-   within themselves) stay static; they carry no information on the joint.
+   within themselves) stay static; they carry no information on the joint. The points are a
+   pool of at most ``REF_POOL * max_points`` reference points (``REF_POOL_MAX`` when fewer than
+   ``max_points`` of those move: a small link on a large object); the static part that the
+   frames' moving candidates leave out is taken at full density (:func:`_static_points`).
 2. **Tracking** (joint-free): the moving points are registered to every frame by rigid
    point-to-plane ICP (Huber weights, trimmed correspondences), frame after frame in time order
    from the reference with a constant-velocity prediction, against the frame's points that the
    static part does not explain; frames whose moving part has less than a quarter of the
-   reference's points (a door seen edge-on) are left to stage 3. The screw axis of these poses
-   gives the initial joint: the principal direction of the rotation vectors and the
-   least-squares rotation centre (revolute, when the rotations reach ``min_sweep_deg``), or the
-   principal direction of the translations (prismatic). This stage does not use the coarse
-   joint, so it recovers from a coarse axis that is far off, or of the wrong type.
+   reference's points (a door seen edge-on), or none, are left to stage 3. They are also
+   tracked by translations alone (:func:`_track_translation`). Each tracking gives a joint:
+   the screw axis of the rigid poses (the principal direction of the rotation vectors and the
+   least-squares rotation centre, revolute when the rotations reach ``min_sweep_deg``; of all
+   frames, or only of those whose rotations agree, :func:`_screw`), or the principal direction
+   of the translations (prismatic); every frame's state is then searched along it, and the
+   joint whose motion explains the frames' moving candidates best (median symmetric trimmed
+   distance) is taken, the slide on a tie (fewer parameters). The moving points are then
+   re-chosen with that joint's motion (the points it explains better than staying put) and
+   tracked once more (``retrack``); when it explains fewer than 10, nothing is refined ("no
+   moving part": points that leave the frames without moving, hidden by the arm or dropped by
+   the segmentation). This stage does not use the coarse joint, so it recovers from a coarse
+   axis that is far off, or of the wrong type, or from none (``joints=[]``).
 3. **Joint optimisation**: axis direction, axis point (revolute) and every frame's state are
    optimised together (Levenberg-Marquardt on Huber-weighted least squares, scale one voxel;
    ``scipy.optimize.least_squares`` gave the same optimum but spent 90 % of its time in an SVD
    of the tall Jacobian) on the point-to-plane distances of the moved reference points to each
    frame's cloud, along the reference points' normals (PCA of ``SRC_NORMAL_K`` raw points)
    moved with them; correspondences are re-found (``scipy.spatial.cKDTree``) and trimmed at a
-   shrinking radius in an ICP loop. Between rounds every frame's state is searched again on a
+   shrinking radius in an ICP loop, then at the last radius until the axis settles
+   (``OPT_EXTRA_ROUNDS``). Between rounds every frame's state is searched again on a
    1-D grid within a window of its current value, frame after frame in time order (a frame that
    shows little of the link, a door seen edge-on, is followed from its neighbours and does not
    fall into an alias). The moving points are then re-chosen with the refined motion (a point
    is moving when the motion explains the other frames better than staying put, by half a
    voxel) and the optimisation is run once more.
+
+**The joint from the clouds alone** (a placeholder coarse joint, as ``joints=[]``; the standard
+evaluation's cached clouds, seeds 0-2 x random states 0-2, 9 runs per object; median (max) axis
+error in degrees / axis position error in mm; before -> after the changes below)::
+
+    car_door            0.12 (0.2) / 3.6 (8.2)     ->  0.15 (0.4) / 1.0 (7.2)
+    cabinet_door        0.20 (0.3) / 4.6 (11.5)    ->  0.10 (0.4) / 8.2 (25.3)
+    dishwasher          0.80 (1.6) / 17.2 (36.5)   ->  0.70 (1.6) / 3.3 (35.7)
+    drawer              0.10 (0.2)                 ->  0.14 (0.4)
+    Microwave_7236      1.53 (33.2) / 2.0 (211)    ->  0.35 (1.4) / 8.0 (46.9)
+    CabinetTall door    6.27 (9.1) / 1.0 (1.7)     ->  0.98 (3.0) / 0.7 (2.3)
+    CabinetTall drawer  74 (90), 9 of 9 revolute   ->  0.98 (89), 1 of 9 revolute
+    Faucet_148 lever    46 (89)                    ->  71 (90): not found (the arm hides it)
+
+**What the CabinetTall_46236 door, drawer and the Microwave_7236 taught** (the standard
+evaluation's recordings, seeds 0-2, random states 0-2, the joint from the clouds alone with a
+placeholder coarse joint; ground-truth link labels used to diagnose only):
+
+- *Door tilted by 4.5 to 9 degrees.* Stage 1 took 1308 reference points as moving, 873 of them
+  the cabinet's static lower part: the arm hides it, or cuts it off so that the segmentation drops
+  it, in the frames that differ most. Tracked with the door they held it back (rotations 25 %
+  short) and tilted the screw axis by 8 degrees; stage 3 then moved the axis by only 1 to 2
+  degrees, because its ICP loop stopped after the five radii while the axis still turned (4 more
+  rounds: 3.9 -> 1.5 degrees). The re-chosen moving points after a first tracking (78 % door,
+  98 % after stage 3) and the extra rounds give 0.1 to 1.3 degrees. With the arm's points
+  (``robot_mask`` of the segmentation) as occluders a ray test took 36 % of the false moving
+  points out (and 14 of 15 on the Microwave's seed 0); not used: the retracking does it without
+  them. Free-space evidence (the frame sees something behind a point's place) marks moving points
+  without a single false one, but a door that reveals the floor or the wall (not in the object
+  cloud) shows none: recall 0 on the simulated doors.
+- *Door tracked astray* (the Microwave's door seen edge-on from frame 11 of 20 on registered onto
+  the oven's inside; 20 to 73 degrees off on some random states before): the joint from only the
+  frames whose rotations agree, chosen by how well it explains the frames.
+- *Drawer tracked as a turn.* The drawer (5 % of the cloud: a 4 cm front strip and the bottom,
+  which slides within itself and hides inside the cabinet as it closes) came out revolute 57 to 90
+  degrees off: rigid ICP turned and slipped it even when started from the true poses (the
+  partial overlap), translations alone follow it within 2 mm. The pool of ``4 * max_points``
+  reference points kept only 140 to 230 of its points (2 to 66 degrees off once tracked as a
+  slide); the larger pool 540 to 600. What remains weak: taken as static, the moving points that
+  the first joint does not explain (a bottom hidden in the frames that differ most) take the
+  drawer's visible bottom out of the frames' moving candidates in the retracking (the tests'
+  synthetic hidden drawer, seeds 0 and 2; keeping stage 1's candidates instead cost the
+  dishwasher's axis position, see the retracking's comment); one run of 9 of the CabinetTall
+  drawer comes out revolute (seed 2; ``n_trials=3`` refuses that seed). Stage 3 turned its seed
+  1 from 1.0 to 4.8 degrees (point-to-plane distances do not see a slide's direction within the
+  planes it slides along): a slide keeps its stage 2 joint when that explains the frames better
+  (``info.stage2_kept``; the simulated drawer's states then 0.5 -> 1.0 mm median).
+
+Measured with ``benchmarks/eval_vision_sim.py --objects car_door
+cabinet_door dishwasher drawer phone_arm --reuse-vision`` (trace joints refined, medians over
+seeds 0-2, axis deg / position mm, before -> after): car door 0.33 / 0.3 -> 0.27 / 0.2, cabinet
+door 0.07 / 9.2 -> 0.13 / 3.7, dishwasher 0.12 / 1.4 -> 0.16 / 0.3, drawer 0.21 -> 0.17 (states
+1.3 -> 1.4 mm), phone arm 0.61 / 7.9 -> 0.69 / 18.1 (its distal joint 0.36-1.30 deg / 7-28 mm ->
+0.78-1.37 deg / 17-69 mm: worse, not understood).
 
 Measured (``benchmarks/eval_vision_sim.py``, Kinect noise): on noise-free frames with perfect
 segmentation the car door comes out within 0.02 degrees / 0.1 mm, so what remains with noise
@@ -167,6 +233,34 @@ VIS_MARGIN = 0.1
 FLIP_MARGIN = 0.34
 FLIP_SHARE = 0.25
 
+#: Rounds of correspondences at the last radius that the joint optimisation adds to its radius
+#: schedule while the axis still turns by more than ``OPT_SETTLED_DEG`` (or the axis point moves
+#: by more than 0.05 voxel) from one round to the next.
+OPT_EXTRA_ROUNDS = 8
+OPT_SETTLED_DEG = 0.02
+
+#: Tracked rotations whose axes lie within this many degrees of each other agree on the joint
+#: (:func:`_screw`); a frame left out is taken as lost by the tracking (NaN state: followed
+#: along the joint from its neighbours).
+SCREW_AGREE_DEG = 15.0
+
+#: With ``n_trials > 1`` the trials (other random subsamples of the moving points) must give the
+#: same joint types and axes within this many degrees of each other, or nothing is refined.
+#: Measured (the standard evaluation's recordings, seeds 0-2, three random states each): trials
+#: that found the joint agree within 0.1 to 2 degrees; failed ones (the CabinetTall_46236
+#: drawer, the Faucet_148 lever) scatter by 20 to 90 degrees.
+TRIAL_AGREE_DEG = 5.0
+
+#: The pool of reference points that the moving points are drawn from holds at most this many
+#: times ``max_points`` (:func:`_reference_points`); when fewer than ``max_points`` of them
+#: move, at most ``REF_POOL_MAX`` times. A small link on a large object (the CabinetTall_46236
+#: drawer, 5 % of the cloud) kept 140 to 230 moving points of the small pool and came out 2 to
+#: 66 degrees off; with all 7400 reference points, 540 to 600 and 0.2 to 4.7 degrees. The large
+#: pool for every object moved the dishwasher's axis from 0.1-1.6 to 1.2-3.7 degrees (seeds
+#: 0-1, random states 0-1).
+REF_POOL = 4
+REF_POOL_MAX = 20
+
 #: Largest link thickness (distance between a face and the face behind it) searched [m].
 MAX_THICKNESS_M = 0.1
 
@@ -223,6 +317,17 @@ class RefineInfo:
     thickness_m : float
         With ``view_point``: the fitted distance from the reference face to the face behind it
         (0 when no frame sees the link's other face); NaN without ``view_point`` or for a chain.
+    slide_cost_ratio : float
+        Stage 2: median symmetric trimmed distance of the moving points tracked as a slide
+        (translations only) over that of the rigid tracking; at most 1 the slide was taken.
+    stage2_kept : bool
+        A slide whose stage 2 direction explained the frames better than stage 3's (the
+        stage 2 joint was returned).
+    trials : list of RefineInfo
+        With ``n_trials > 1``: every trial's info (the returned result is one of them).
+    axis_spread_deg : float
+        With ``n_trials > 1``: the largest angle between two trials' axes (over the joints);
+        NaN otherwise, or when a trial was not refined.
     """
 
     refined: bool = False
@@ -240,6 +345,10 @@ class RefineInfo:
     child_frames: list[int] = field(default_factory=list)
     thickness_m: float = math.nan
     chain_failed: str = ""
+    trials: list[RefineInfo] = field(default_factory=list)
+    axis_spread_deg: float = math.nan
+    slide_cost_ratio: float = math.nan
+    stage2_kept: bool = False
 
 
 # ----------------------------------------------------------------------------------------------
@@ -284,11 +393,13 @@ class _Frame:
     tree: cKDTree
 
 
-def _reference_points(frame: _Frame, rng: np.random.Generator, max_points: int) -> NDArray:
-    """The reference frame's (downsampled) points, at most ``4 * max_points`` of them."""
+def _reference_points(
+    frame: _Frame, rng: np.random.Generator, max_points: int, pool: int = REF_POOL
+) -> NDArray:
+    """The reference frame's (downsampled) points, at most ``pool * max_points`` of them."""
     pts = frame.pts
-    if len(pts) > 4 * max_points:
-        pts = pts[np.sort(rng.choice(len(pts), 4 * max_points, replace=False))]
+    if len(pts) > pool * max_points:
+        pts = pts[np.sort(rng.choice(len(pts), pool * max_points, replace=False))]
     return pts
 
 
@@ -512,24 +623,60 @@ def _trim_cost(p: NDArray, tree: cKDTree, tau: float, keep: float = 0.7) -> floa
 
 
 def _screw(
-    poses: NDArray, ks: list[int], ref: int, src: NDArray, min_sweep_deg: float, force: bool = False
+    poses: NDArray,
+    ks: list[int],
+    ref: int,
+    src: NDArray,
+    min_sweep_deg: float,
+    force: bool = False,
+    mode: str = "all",
 ):
     """Joint (type, axis, point, states of ``ks``) from tracked poses; None when the motion is
-    still too small to tell (unless ``force``)."""
+    still too small to tell (unless ``force``).
+
+    Frames where the tracking lost the link (a door seen edge-on registered onto what its
+    opening reveals, and the frames after it; or the first frames, held back by points that
+    vanish without moving) turn about other axes. ``mode`` says which frames' rotations give
+    the axis: ``"all"``; ``"sequential"``, in tracking order (outward from the reference, as
+    the errors pile up), each big rotation that agrees with the axis of those taken before it
+    (within ``SCREW_AGREE_DEG``); ``"consensus"``, the largest set of big rotations that agree
+    with one of them. The states of the frames left out are NaN. (Measured: Microwave_7236
+    seed 0, frames 12-19 of 20 tracked 75-86 degrees off, the axis of all 77 degrees off;
+    seed 2, a drift of 10 to 45 degrees from frame 7 on, where the largest agreeing set is the
+    drifted frames'; no rule fits every case, the caller compares the joints they give.)
+    """
     ks = [k for k in ks if np.all(np.isfinite(poses[k]))]
     rotvecs = np.array([Rotation.from_matrix(poses[k][:3, :3]).as_rotvec() for k in ks])
     trans = np.array([poses[k][:3, 3] for k in ks])
     angles = np.linalg.norm(rotvecs, axis=1)
     c = src.mean(axis=0)
-    if np.degrees(angles.max()) >= min_sweep_deg:
-        a = np.linalg.svd(rotvecs, full_matrices=False)[2][0]
-        if rotvecs[np.argmax(angles)] @ a < 0:
+    big = np.flatnonzero(angles > math.radians(0.5 * min_sweep_deg))
+    inl = np.ones(len(ks), bool)
+    cos_agree = math.cos(math.radians(SCREW_AGREE_DEG))
+    if mode == "sequential":
+        acc: list[int] = []
+        for i in sorted(big, key=lambda i: (abs(ks[i] - ref), ks[i])):
+            if acc:
+                a_acc = np.linalg.svd(rotvecs[acc], full_matrices=False)[2][0]
+                if abs(rotvecs[i] @ a_acc) < angles[i] * cos_agree:
+                    inl[i] = False
+                    continue
+            acc.append(i)
+    elif mode == "consensus" and len(big) >= 2:
+        dirs = rotvecs[big] / angles[big, None]
+        agree = np.abs(dirs @ dirs.T) >= cos_agree
+        inl[big[~agree[int(np.argmax(agree.sum(axis=1) + 1e-3 * angles[big]))]]] = False
+    if np.degrees(angles[inl].max()) >= min_sweep_deg:
+        a = np.linalg.svd(rotvecs[inl], full_matrices=False)[2][0]
+        if rotvecs[inl][np.argmax(angles[inl])] @ a < 0:
             a = -a
-        big = [i for i in range(len(ks)) if angles[i] > math.radians(0.5 * min_sweep_deg)]
+        big = [
+            i for i in range(len(ks)) if inl[i] and angles[i] > math.radians(0.5 * min_sweep_deg)
+        ]
         A = [np.eye(3) - poses[ks[i]][:3, :3] for i in big] + [a[None, :]]
         b = [trans[i] for i in big] + [np.array([a @ c])]
         o = np.linalg.lstsq(np.vstack(A), np.concatenate(b), rcond=None)[0]
-        return JointType.REVOLUTE, a, o, rotvecs @ a
+        return JointType.REVOLUTE, a, o, np.where(inl, rotvecs @ a, np.nan)
     # displacement of the moving points' centroid (a small rotation adds to it)
     disp = np.array([poses[k][:3, :3] @ c + poses[k][:3, 3] - c for k in ks])
     if not force and np.linalg.norm(disp, axis=1).max() < 1e-3:
@@ -553,7 +700,7 @@ def _best_along_screw(
         grid = s_pred + np.radians(np.arange(-40.0, 40.1, 2.0))
     else:
         s_pred = (T0[:3, :3] @ c + T0[:3, 3] - c) @ a
-        span = max(np.ptp(st), 10 * voxel)
+        span = max(float(np.nanmax(st) - np.nanmin(st)), 10 * voxel)
         grid = s_pred + np.linspace(-0.5 * span, 0.5 * span, 41)
     sub = src[:: max(1, len(src) // 200)]
     costs = [_trim_cost(_move(jtype, a, o, g, sub), tree, tau) for g in grid]
@@ -658,7 +805,12 @@ def _optimise(
     n_geo = 4 if rev else 2
     rms = inl = math.nan
     sighted = eyes is not None and src_nrm is not None
-    for rad in radii:
+    # the radius schedule, then the last radius again until the joint settles: each round
+    # re-finds the correspondences once, and a tilted start needs more rounds than the schedule
+    # has (CabinetTall_46236 door: 3.9 degrees after the schedule, 1.5 after 4 more rounds)
+    sched = list(radii) + [radii[-1]] * OPT_EXTRA_ROUNDS
+    for i_rad, rad in enumerate(sched):
+        a_prev, o_prev = a.copy(), o.copy()
         e1, e2 = _perp_basis(a)
         # correspondences at the current estimate
         pairs = []
@@ -752,6 +904,10 @@ def _optimise(
             thick = float(np.clip(xs[-1], 0.0, MAX_THICKNESS_M))
         s = _wrap(jtype, s, ref)
         rms = float(np.sqrt(np.mean(r**2))) if len(r) else math.nan
+        moved = math.degrees(math.acos(min(1.0, abs(float(a @ a_prev)))))
+        shift = float(np.linalg.norm(np.cross(o - o_prev, a))) if rev else 0.0
+        if i_rad >= len(radii) - 1 and moved < OPT_SETTLED_DEG and shift < 0.05 * voxel:
+            break
     return a, o, s, rms, inl, thick
 
 
@@ -816,18 +972,97 @@ def _track(
             hist.append(k)
 
 
-def _moving_targets(frames: list[_Frame | None], ref: int, static: NDArray, voxel: float):
+def _icp_translation(
+    src: NDArray, frame: _Frame, t0: NDArray, radii: list[float], huber: float, w_point: float = 0.1
+) -> NDArray:
+    """Translation-only ICP (point-to-plane, Huber weights, the small point-to-point term of
+    :func:`_icp`), from ``t0``; returns the translation, shape (3,)."""
+    t = np.asarray(t0, dtype=np.float64).copy()
+    for rad in radii:
+        for _ in range(5):
+            p = src + t
+            d, j = frame.tree.query(p, k=1, distance_upper_bound=rad)
+            ok = np.isfinite(d)
+            if ok.sum() < 6:
+                return t
+            p, q, n = p[ok], frame.pts[j[ok]], frame.nrm[j[ok]]
+            r = np.einsum("ij,ij->i", n, p - q)
+            w = np.minimum(1.0, huber / np.maximum(np.abs(r), 1e-12))
+            H = (n * w[:, None]).T @ n + (w_point * len(p) + 1e-9) * np.eye(3)
+            g = (n * w[:, None]).T @ r + w_point * (p - q).sum(axis=0)
+            dt = -np.linalg.solve(H, g)
+            t = t + dt
+            if np.linalg.norm(dt) < 1e-5:
+                break
+    return t
+
+
+def _track_translation(
+    poses: NDArray,
+    src: NDArray,
+    targets: list[_Frame | None],
+    usable: list[int],
+    ref: int,
+    small: set[int],
+    voxel: float,
+    tau: float,
+    radii_track: list[float],
+) -> None:
+    """Stage 2 for a link that slides: as :func:`_track`, with translations only (from the
+    constant-velocity prediction and from the previous frame's; the lower symmetric trimmed
+    cost wins, the prediction unless clearly worse). Fills ``poses`` in place."""
+    pos = usable.index(ref)
+    for order in (usable[pos + 1 :], usable[:pos][::-1]):
+        hist: list[int] = [ref]
+        for k in order:
+            if k in small:
+                continue
+            prev = poses[hist[-1]][:3, 3]
+            inits = [prev]
+            if len(hist) >= 2:
+                n_step = abs(k - hist[-1]) / max(abs(hist[-1] - hist[-2]), 1)
+                inits.insert(0, prev + (prev - poses[hist[-2]][:3, 3]) * n_step)
+            best = None
+            for i_init, t0 in enumerate(inits):
+                t = _icp_translation(src, targets[k], t0, radii_track, huber=voxel)
+                cost = _trim_cost(src + t, targets[k].tree, tau) / (1.0 if i_init == 0 else 0.8)
+                if best is None or cost < best[1]:
+                    best = (t, cost)
+            poses[k] = np.eye(4)
+            poses[k][:3, 3] = best[0]
+            hist.append(k)
+
+
+def _static_points(ref_all: NDArray, pool: NDArray, moving: NDArray) -> NDArray:
+    """The reference frame's points (all of them, ``ref_all``) whose nearest pool point is not
+    moving: the static part at full density. (The pool is a subsample, about one voxel in three:
+    frame points farther than 1.5 voxels from every static pool point stayed moving candidates,
+    and a part that vanished without moving was slid onto the static plates around it.)"""
+    if len(pool) == 0:
+        return pool
+    return ref_all[~moving[cKDTree(pool).query(ref_all, k=1)[1]]]
+
+
+def _moving_targets(
+    frames: list[_Frame | None], ref: int, static: NDArray, voxel: float, empty_none: bool = False
+):
     """Each frame's points that the reference's static points do not explain (the moving link's
-    candidates): correspondences to the static base would pull the link towards staying put."""
+    candidates): correspondences to the static base would pull the link towards staying put.
+    A frame with fewer than 10 candidates gets all its points, or None with ``empty_none`` (it
+    shows nothing of the link: with all its points, a part that vanished without moving, slid
+    within the static surfaces around it, looked like a slide)."""
     tree = cKDTree(static) if len(static) else None
     out: list[_Frame | None] = []
-    for f in frames:
+    for k, f in enumerate(frames):
         if f is None:
             out.append(None)
             continue
         keep = np.ones(len(f.pts), bool)
         if tree is not None:
             keep = tree.query(f.pts, k=1)[0] > 1.5 * voxel
+        if keep.sum() < 10 and empty_none and k != ref:
+            out.append(None)
+            continue
         if keep.sum() < 10:
             keep[:] = True
         out.append(_Frame(f.pts[keep], f.nrm[keep], cKDTree(f.pts[keep])))
@@ -1217,6 +1452,54 @@ def _refine_chain(
     return out, np.column_stack([s0, s_rest])
 
 
+def _trials(joints, cl, fs_in, n_trials, agree_deg, return_info, kw, random_state):
+    """:func:`refine_joints_from_clouds` with ``n_trials`` random states (``random_state + i``):
+    the result of the trial whose axes lie nearest the others' (the medoid), when every trial
+    refined the same joint types with axes within ``agree_deg``; else nothing refined."""
+    runs = []
+    for i in range(n_trials):
+        rs = None if random_state is None else int(random_state) + i
+        runs.append(
+            refine_joints_from_clouds(
+                joints, cl, fs_in, random_state=rs, return_info=True, n_trials=1, **kw
+            )
+        )
+    infos = [r[2] for r in runs]
+    K = len(cl)
+    fail = next((i for i, inf in enumerate(infos) if not inf.refined), None)
+    info = RefineInfo(poses=np.full((K, 4, 4), np.nan), trials=infos)
+    if fail is None:
+        types = [[j.type for j in r[0]] for r in runs]
+        if any(t != types[0] for t in types):
+            names = [[t.value for t in ty] for ty in types]
+            info.reason = f"the {n_trials} trials disagree on the joint type(s): {names}"
+        else:
+            ang = np.zeros((n_trials, n_trials))
+            for i in range(n_trials):
+                for k in range(n_trials):
+                    ang[i, k] = max(
+                        math.degrees(math.acos(min(1.0, abs(float(a.axis @ b.axis)))))
+                        for a, b in zip(runs[i][0], runs[k][0], strict=True)
+                    )
+            info.axis_spread_deg = float(ang.max())
+            if info.axis_spread_deg > agree_deg:
+                info.reason = (
+                    f"the {n_trials} trials' axes differ by up to {info.axis_spread_deg:.1f} "
+                    f"degrees (more than {agree_deg:g}): the clouds show no consistent motion"
+                )
+            else:
+                best = int(np.argmin(ang.sum(axis=1)))
+                js, fs, chosen = runs[best]
+                out = dataclasses.replace(chosen, trials=infos)
+                out.axis_spread_deg = info.axis_spread_deg
+                return (js, fs, out) if return_info else (js, fs)
+    else:
+        info.reason = f"trial {fail} not refined: {infos[fail].reason}"
+    js = list(joints)
+    fs = np.zeros((K, 0)) if not joints else fs_in
+    return (js, fs, info) if return_info else (js, fs)
+
+
 def refine_joints_from_clouds(
     joints: list[Joint],
     clouds: list[ArrayLike],
@@ -1233,6 +1516,9 @@ def refine_joints_from_clouds(
     chain_joints: int | None = None,
     view_point: ArrayLike | None = None,
     chain_fallback: bool = True,
+    retrack: bool = True,
+    n_trials: int = 1,
+    agree_deg: float = TRIAL_AGREE_DEG,
 ) -> tuple[list[Joint], NDArray[np.float64]] | tuple[list[Joint], NDArray[np.float64], RefineInfo]:
     """Refine a coarse (node-trace) joint on the per-frame object clouds.
 
@@ -1240,7 +1526,11 @@ def refine_joints_from_clouds(
     ----------
     joints : list of Joint, length n_joints
         Coarse joints (``TraceAnalysis.joints``). A single non-rigid joint is refined; several
-        only with ``single_joint=True``; otherwise the input is returned unchanged.
+        only with ``single_joint=True``; otherwise the input is returned unchanged. An empty
+        list: no coarse joint (the node traces found none); one joint is found from the clouds
+        alone (stages 1 and 2 do not use the coarse joint), named ``"joint_0"``, parent -1,
+        its type from the tracking (``info.type_changed`` stays False). Nothing refined then
+        returns ``[]`` and states of shape (n_frames, 0). Use ``n_trials=3`` with it.
     clouds : list of array-like, each shape (n_points_f, 3)
         The object's points per frame, world frame, robot filtered, in time order (frames with
         fewer than ``min_frame_points`` points are skipped and get a NaN state).
@@ -1292,6 +1582,22 @@ def refine_joints_from_clouds(
         whose skeleton line flips across the object as the door opens (two trace joints),
         32.6 deg / 358 mm -> 0.25 deg / 1.5 mm; the phone arm's chains all refine as chains.
 
+    retrack : bool
+        Re-choose the moving points with the first tracked joint's motion and track them again
+        (stage 2, module docstring); when that motion explains fewer than 10 reference points
+        nothing is refined ("no moving part"). False: the behaviour before.
+    n_trials : int
+        Refine this many times, with ``random_state + i`` (other random subsamples of the
+        moving points), and return the result of the trial whose axes lie nearest the others'
+        only when every trial refined the same joint types with axes within ``agree_deg`` of
+        each other; otherwise nothing is refined (``info.reason`` says why, ``info.trials``
+        holds each trial's info, ``info.axis_spread_deg`` the largest angle between two trials'
+        axes). A result that depends on the subsample is no result: measured on the standard
+        evaluation's recordings, trials that found the joint agree within 0.1 to 2 degrees,
+        failed ones scatter by 20 to 90 degrees. Costs ``n_trials`` times the time.
+    agree_deg : float
+        See ``n_trials`` (``TRIAL_AGREE_DEG``).
+
     Returns
     -------
     joints : list of Joint
@@ -1334,9 +1640,39 @@ def refine_joints_from_clouds(
         eyes = vp
     info = RefineInfo(poses=np.full((K, 4, 4), np.nan))
 
+    no_coarse = n_j == 0
+
     def done(js, fs):
+        if no_coarse and not info.refined:
+            js, fs = [], np.zeros((K, 0))
         return (js, fs, info) if return_info else (js, fs)
 
+    if n_trials > 1:
+        return _trials(
+            joints,
+            cl,
+            fs_in,
+            n_trials,
+            agree_deg,
+            return_info,
+            dict(
+                voxel_m=voxel_m,
+                max_points=max_points,
+                min_sweep_deg=min_sweep_deg,
+                min_frame_points=min_frame_points,
+                single_joint=single_joint,
+                refine_chains=refine_chains,
+                chain_joints=chain_joints,
+                view_point=eyes,
+                chain_fallback=chain_fallback,
+                retrack=retrack,
+            ),
+            random_state,
+        )
+    if no_coarse:
+        # no coarse joint: stages 1 and 2 do not need one; the type comes from the tracking
+        joints = [Joint(JointType.REVOLUTE, [0.0, 0.0, 1.0], [0.0, 0.0, 0.0], 0.0, 0.0, "joint_0")]
+        n_j = 1
     movable = [j for j in joints if j.type is not JointType.RIGID]
     if not movable:
         info.reason = "no non-rigid joint to refine"
@@ -1435,6 +1771,10 @@ def refine_joints_from_clouds(
 
     # --- stage 1: moving points without a joint -----------------------------------------------
     mov = _moving_mask_free(ref_pts, frames, ref, tau)
+    if mov.sum() < max_points and len(frames[ref].pts) > len(ref_pts):
+        # a small link on a large object: the moving points from a larger pool (REF_POOL_MAX)
+        ref_pts = _reference_points(frames[ref], rng, max_points, REF_POOL_MAX)
+        mov = _moving_mask_free(ref_pts, frames, ref, tau)
     if mov.sum() < 10:
         info.reason = f"only {int(mov.sum())} reference points move (need 10)"
         return done(joints, fs_in)
@@ -1450,44 +1790,118 @@ def refine_joints_from_clouds(
         return pool[idx]
 
     src = pick(mov)
-    static = ref_pts[~mov]
+    static = _static_points(frames[ref].pts, ref_pts, mov)
 
     # --- stage 2: track the moving points frame after frame ----------------------------------
     poses = info.poses
     poses[ref] = np.eye(4)
     radii_track = [6 * voxel, 4 * voxel, 2.5 * voxel, 1.5 * voxel]
-    targets = _moving_targets(frames, ref, static, voxel)
     pos = usable.index(ref)
-    # frames whose moving part is much smaller than the reference's (a door seen edge-on) fit
-    # many states; they are not tracked (their states come from the 1-D search of stage 3)
-    n_tgt = np.array([len(targets[k].pts) for k in usable])
-    n_ref = len(targets[ref].pts)
-    small = {k for k, n in zip(usable, n_tgt, strict=True) if n < 0.25 * n_ref and k != ref}
-    ok = [k for k in usable if k != ref and k not in small]
+    orders = (usable[pos + 1 :], usable[:pos][::-1])
+
+    def split(static: NDArray):
+        """Each frame's moving candidates; the frames whose moving part is much smaller than
+        the reference's (a door seen edge-on) fit many states: they are not tracked (their
+        states come from the 1-D searches), the others are (``ok``)."""
+        targets = _moving_targets(frames, ref, static, voxel, empty_none=True)
+        n_ref = len(targets[ref].pts)
+        small = {
+            k
+            for k in usable
+            if k != ref and (targets[k] is None or len(targets[k].pts) < 0.25 * n_ref)
+        }
+        return targets, small, [k for k in usable if k != ref and k not in small]
+
+    targets, small, ok = split(static)
     if not ok:
         info.reason = "no frame could be tracked"
         return done(joints, fs_in)
-    orders = (usable[pos + 1 :], usable[:pos][::-1])
 
     def track_stage(src: NDArray):
         """Stage 2 on the moving points ``src``: tracked poses, their screw axis, and every
         frame's state (untracked frames followed along the joint from their neighbours)."""
-        poses[:] = np.nan
-        poses[ref] = np.eye(4)
-        _track(poses, src, targets, usable, ref, small, voxel, tau, min_sweep_deg, radii_track)
-        jtype, a, o, s_ok = _screw(poses, [ref, *ok], ref, src, min_sweep_deg, force=True)
-        s = np.full(K, np.nan)
-        s[ref] = 0.0
-        s[ok] = s_ok[1:]
-        rev = jtype is JointType.REVOLUTE
-        win = math.radians(15.0) if rev else max(0.1 * np.ptp(s[np.isfinite(s)]), 3 * voxel)
-        s = _local_states(
-            jtype, a, o, s, src, targets, ref, voxel, tau, orders, win, frozenset(small)
-        )
-        return jtype, a, o, s, win
+        rigid = np.full_like(poses, np.nan)
+        rigid[ref] = np.eye(4)
+        _track(rigid, src, targets, usable, ref, small, voxel, tau, min_sweep_deg, radii_track)
+        # ... and as a slide: a drawer's visible parts slide within themselves (its bottom, its
+        # side walls) and hide as it closes, and rigid ICP turned and slipped it (the
+        # CabinetTall_46236 drawer, 0.18 m: tracked as turns of 30 to 160 degrees, even from the
+        # true poses), while translations alone follow it within 2 mm
+        slide = np.full_like(poses, np.nan)
+        slide[ref] = np.eye(4)
+        _track_translation(slide, src, targets, usable, ref, small, voxel, tau, radii_track)
+
+        def joint_of(P, mode="all"):
+            return joint_along(_screw(P, [ref, *ok], ref, src, min_sweep_deg, True, mode))
+
+        def joint_along(screw):
+            jtype, a, o, s_ok = screw
+            s = np.full(K, np.nan)
+            s[ref] = 0.0
+            s[ok] = s_ok[1:]
+            rev = jtype is JointType.REVOLUTE
+            fin = s[np.isfinite(s)]
+            win = math.radians(15.0) if rev else max(0.1 * np.ptp(fin), 3 * voxel)
+            s = _local_states(
+                jtype, a, o, s, src, targets, ref, voxel, tau, orders, win, frozenset(small)
+            )
+            c = [
+                _trim_cost(_move(jtype, a, o, s[k] - s[ref], src), targets[k].tree, tau)
+                for k in ok
+                if np.isfinite(s[k])
+            ]
+            return (jtype, a, o, s, win), float(np.median(c)) if c else math.inf
+
+        # The joint each tracking gives, on the frames' moving candidates: the rigid poses of a
+        # slide tracked astray (turns about axes that differ from frame to frame) give a joint
+        # that explains the frames poorly. Of two joints that explain them alike, the one with
+        # fewer parameters (the slide: no axis point) is taken.
+        # of the rigid poses' joints (every frame's rotation, or only those that agree: see
+        # _screw), the one that explains the frames best
+        screws = []
+        for m in ("all", "sequential", "consensus"):
+            sc = _screw(rigid, [ref, *ok], ref, src, min_sweep_deg, True, m)
+            if not any(
+                sc[0] is o_[0] and np.array_equal(np.isnan(sc[3]), np.isnan(o_[3])) for o_ in screws
+            ):  # the same frames give the same joint
+                screws.append(sc)
+        j_rigid, c_rigid = min((joint_along(sc) for sc in screws), key=lambda jc: jc[1])
+        j_slide, c_slide = joint_of(slide)
+        info.slide_cost_ratio = c_slide / max(c_rigid, 1e-12)
+        take_slide = info.slide_cost_ratio <= 1.0
+        poses[:] = slide if take_slide else rigid
+        return j_slide if take_slide else j_rigid
 
     jtype, a, o, s, win = track_stage(src)
-    info.type_changed = jtype is not coarse.type
+    if retrack:
+        # the moving points re-chosen with the tracked motion, and tracked again: reference
+        # points that vanish from the frames that differ most without having moved (parts the
+        # arm hides, or that the segmentation drops once the arm cuts them off) are no moving
+        # points; tracked with the link they held it back (CabinetTall_46236 door: 873 of the
+        # 1308 first moving points, the tracked axis 8 degrees off)
+        mov1 = _moving_mask_joint(jtype, a, o, s, ref_pts, frames, ref, voxel)
+        if mov1.sum() < 10:
+            info.reason = (
+                f"the tracked motion explains only {int(mov1.sum())} of the {int(mov.sum())} "
+                "reference points that other frames do not show (need 10): no moving part "
+                "(parts hidden or dropped by the segmentation, not moved)"
+            )
+            return done(joints, fs_in)
+        # The frames' moving candidates are re-chosen with them (the rest of the pool taken as
+        # static). Not all of that rest is static: a drawer's bottom that slides into the
+        # cabinet is hidden in the frames that differ most, and taken as static it takes the
+        # drawer's visible bottom out of every frame's candidates (the synthetic drawer of the
+        # tests, seeds 0 and 2: revolute, 89 degrees off). Keeping stage 1's candidates fixed
+        # that but moved the dishwasher's axis by 34 to 38 mm in 7 of 9 runs (4 of 9 before;
+        # 2 to 3 mm with re-chosen candidates on the runs that moved), and left the
+        # CabinetTall_46236 drawer as it was: the candidates are re-chosen.
+        mov = mov1
+        t_, sm_, ok_ = split(ref_pts[~mov1])
+        if ok_:
+            targets, small, ok = t_, sm_, ok_
+        src = pick(mov)
+        jtype, a, o, s, win = track_stage(src)
+    info.type_changed = jtype is not coarse.type and not no_coarse
     rev = jtype is JointType.REVOLUTE
 
     # --- stage 3: joint optimisation, moving points re-chosen once ----------------------------
@@ -1525,7 +1939,8 @@ def refine_joints_from_clouds(
         mov2 = _moving_mask_joint(jtype, a, o, s, pool, frames, ref, voxel, sight=sight_ref)
         if mov2.sum() >= 10:
             src = pick(mov2, n_src, pool, gen)
-            targets = _moving_targets(frames, ref, pool[~mov2], voxel)
+            static2 = _static_points(frames[ref].pts, pool, mov2)
+            targets = _moving_targets(frames, ref, static2, voxel, empty_none=True)
             sn = src_normals(src)
             sight = None if eyes is None else (sn, eyes, thick)
             s = _local_states(
@@ -1558,6 +1973,32 @@ def refine_joints_from_clouds(
     # what a frame sees edge-on or what hides itself measured no better (car door, 6 seeds: 2.5
     # -> 5.3 mm median), so the view point is not used when no frame sees the other face.
     start = (a, o, s, win, src)
+
+    def same_side_start(start, other_side: list[int]):
+        """The start of the refinement with the other face: the screw axis of the tracked poses
+        of the frames that see the reference frame's face. In the frames that see the other face
+        stage 2's rigid ICP registered the reference face onto it, one thickness along the
+        normal, which moved the axis point; from that start the thickness search fitted the
+        dishwasher's 50 mm door as 4 to 8 mm thick and put the axis 29 to 37 mm off (5 of 8 runs
+        on small simulated recordings; 0.4 to 7 mm from this start, the thickness 52 to 59 mm).
+        Every tracked frame's state is the rotation of its pose about the new axis. The start is
+        kept when those frames alone do not show the rotation."""
+        a0, _o0, _s0, win0, src0 = start
+        same = [k for k in ok if k not in set(other_side)]
+        sc = _screw(poses, [ref, *same], ref, src0, min_sweep_deg)
+        if sc is None or sc[0] is not JointType.REVOLUTE:
+            return start
+        a_s, o_s = (sc[1], sc[2]) if sc[1] @ a0 >= 0 else (-sc[1], sc[2])
+        s_s = np.full(K, np.nan)
+        s_s[ref] = 0.0
+        for k in ok:
+            if np.all(np.isfinite(poses[k])):
+                s_s[k] = Rotation.from_matrix(poses[k][:3, :3]).as_rotvec() @ a_s
+        s_s = _local_states(
+            jtype, a_s, o_s, s_s, src0, targets, ref, voxel, tau, orders, win0, frozenset(small)
+        )
+        return a_s, o_s, s_s, win0, src0
+
     # its own generator, so that the refinement with the other face draws what it drew before
     gen = np.random.default_rng(None if random_state is None else [random_state, 1])
     a3, o3, s3, rms, inl, thick, src3, explained = stage3(
@@ -1573,12 +2014,31 @@ def refine_joints_from_clouds(
             and _as_seen(jtype, a3, o3, s3[k] - s3[ref], src3, sn0, eyes[k], 0.0)[3].any()
         ]
         if other_side:
+            if rev:
+                start = same_side_start(start, other_side)
             a3, o3, s3, rms, inl, thick, src3, explained = stage3(
                 *start, eyes, max_points, ref_pts, mov, rng
             )
         else:
             eyes = None
             info.thickness_m = 0.0
+    if jtype is JointType.PRISMATIC:
+        # Stage 3's point-to-plane distances do not see a slide's direction within the planes
+        # the link slides along (a drawer's bottom, and its front's width when no side wall
+        # shows); stage 2's slide tracking does (its point-to-point term). Of the two joints,
+        # the one whose motion explains the frames' moving candidates better is kept
+        # (CabinetTall_46236 drawer seed 1: 1.0 degrees after stage 2, 4.8 after stage 3).
+        def slide_cost(ax, st):
+            c = [
+                _trim_cost(_move(jtype, ax, o, st[k] - st[ref], src), targets[k].tree, tau)
+                for k in ok
+                if np.isfinite(st[k])
+            ]
+            return float(np.median(c)) if c else math.inf
+
+        if slide_cost(a, s) < slide_cost(a3, s3):
+            a3, s3 = a, s
+            info.stage2_kept = True
     a, o, s, src = a3, o3, s3, src3
     if eyes is not None:
         info.thickness_m = thick
