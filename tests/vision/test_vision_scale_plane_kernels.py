@@ -194,7 +194,7 @@ def test_pipe_field_kernels_agree_with_numpy(monkeypatch, seed):
 def test_sort_helpers_equal_numpy():
     """The kernels' own sorts (numba's np.sort / argsort / partition are left out: their cached
     code can collide across cache files, numba issue #10486) give numpy's results."""
-    from artimodel.vision import _numba_sort as srt
+    from artimodel.vision import _numba_shared as srt
 
     rng = np.random.default_rng(11)
     for n in (0, 1, 2, 7, 100, 1001):

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._numba_sort import _argsort_stable, _search_left, _sorted_copy
+from ._numba_shared import _argsort_stable, _jacobi3, _search_left, _sorted_copy
 
 __all__ = [
     "best_over_links",
@@ -478,44 +478,6 @@ def prelude(pts, lo, hi, vp, ax_sig, s0, s2, z0, lat_per_m, model_error):
         w = _npmax(a[u], lat[u])
         widest = _npmax(widest, w) if u > 0 else w
     return near, sub, rays, a, lat, widest
-
-
-@njit(cache=True)
-def _jacobi3(A, V):
-    """Eigen-decomposition of the symmetric 3 x 3 ``A`` in place (cyclic Jacobi rotations):
-    ``A``'s diagonal ends as the eigenvalues, ``V``'s columns as the eigenvectors."""
-    for i in range(3):
-        for j in range(3):
-            V[i, j] = 1.0 if i == j else 0.0
-    for _ in range(50):
-        off = A[0, 1] * A[0, 1] + A[0, 2] * A[0, 2] + A[1, 2] * A[1, 2]
-        scale = A[0, 0] * A[0, 0] + A[1, 1] * A[1, 1] + A[2, 2] * A[2, 2]
-        if off <= 1e-36 * scale or off == 0.0:
-            break
-        for p in range(2):
-            for q in range(p + 1, 3):
-                apq = A[p, q]
-                if apq == 0.0:
-                    continue
-                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
-                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
-                c = 1.0 / np.sqrt(t * t + 1.0)
-                s = t * c
-                for k in range(3):
-                    akp = A[k, p]
-                    akq = A[k, q]
-                    A[k, p] = c * akp - s * akq
-                    A[k, q] = s * akp + c * akq
-                for k in range(3):
-                    apk = A[p, k]
-                    aqk = A[q, k]
-                    A[p, k] = c * apk - s * aqk
-                    A[q, k] = s * apk + c * aqk
-                for k in range(3):
-                    vkp = V[k, p]
-                    vkq = V[k, q]
-                    V[k, p] = c * vkp - s * vkq
-                    V[k, q] = s * vkp + c * vkq
 
 
 @njit(cache=True)
