@@ -35,7 +35,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._numba_shared import _argsort_stable, _jacobi3, _search_left, _sorted_copy
+from ._numba_shared import (
+    _argsort_stable,
+    _keep_nearest,
+    _scatter3,
+    _search_left,
+    _sorted_copy,
+    _sorted_eig3,
+)
 
 __all__ = [
     "argmin_circular",
@@ -1098,29 +1105,6 @@ def searchable_points(searchable, V, Wt):
 
 
 @njit(cache=True)
-def _sorted_eig3(A, V, lam, vec):
-    """Eigenvalues ``lam`` (3,) ascending and the matching eigenvectors as the columns of
-    ``vec`` (3, 3) of the symmetric ``A`` (destroyed; ``V`` scratch)."""
-    _jacobi3(A, V)
-    o0, o1, o2 = 0, 1, 2
-    d0, d1, d2 = A[0, 0], A[1, 1], A[2, 2]
-    if d1 < d0:
-        o0, o1 = o1, o0
-        d0, d1 = d1, d0
-    if d2 < d1:
-        o1, o2 = o2, o1
-        d1, d2 = d2, d1
-    if d1 < d0:
-        o0, o1 = o1, o0
-        d0, d1 = d1, d0
-    lam[0], lam[1], lam[2] = d0, d1, d2
-    for k in range(3):
-        vec[k, 0] = V[k, o0]
-        vec[k, 1] = V[k, o1]
-        vec[k, 2] = V[k, o2]
-
-
-@njit(cache=True)
 def knn_normals(points, k):
     """PCA normals of ``points`` (n, 3) from their k nearest points (themselves included), by
     brute force (the set ``cKDTree(points).query(points, k)`` returns): the eigenvector of the
@@ -1172,35 +1156,8 @@ def knn_normals(points, k):
             dd = dx * dx + dy * dy + dz * dz
             if m == k and dd >= best_d[k - 1]:
                 continue
-            q = m if m < k else k - 1
-            while q > 0 and best_d[q - 1] > dd:
-                if q < k:
-                    best_d[q] = best_d[q - 1]
-                    best_j[q] = best_j[q - 1]
-                q -= 1
-            best_d[q] = dd
-            best_j[q] = j
-            if m < k:
-                m += 1
-        sx = sy = sz = 0.0
-        for t in range(m):
-            p = best_j[t]
-            sx += points[p, 0]
-            sy += points[p, 1]
-            sz += points[p, 2]
-        mx, my, mz = sx / m, sy / m, sz / m
-        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
-        for t in range(m):
-            p = best_j[t]
-            ex = points[p, 0] - mx
-            ey = points[p, 1] - my
-            ez = points[p, 2] - mz
-            a00 += ex * ex
-            a01 += ex * ey
-            a02 += ex * ez
-            a11 += ey * ey
-            a12 += ey * ez
-            a22 += ez * ez
+            m = _keep_nearest(best_d, best_j, m, k, dd, j)
+        _mx, _my, _mz, a00, a01, a02, a11, a12, a22 = _scatter3(points, best_j, m)
         A[0, 0], A[0, 1], A[0, 2] = a00, a01, a02
         A[1, 0], A[1, 1], A[1, 2] = a01, a11, a12
         A[2, 0], A[2, 1], A[2, 2] = a02, a12, a22
@@ -1232,25 +1189,7 @@ def multiscale_step(sub, near_d, near_i, rho, k):
             n_sat += 1
         if c < 6:
             continue
-        sx = sy = sz = 0.0
-        for j in range(c):
-            p = near_i[i, j]
-            sx += sub[p, 0]
-            sy += sub[p, 1]
-            sz += sub[p, 2]
-        mx, my, mz = sx / c, sy / c, sz / c
-        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
-        for j in range(c):
-            p = near_i[i, j]
-            ex = sub[p, 0] - mx
-            ey = sub[p, 1] - my
-            ez = sub[p, 2] - mz
-            a00 += ex * ex
-            a01 += ex * ey
-            a02 += ex * ez
-            a11 += ey * ey
-            a12 += ey * ez
-            a22 += ez * ez
+        _mx, _my, _mz, a00, a01, a02, a11, a12, a22 = _scatter3(sub, near_i[i], c)
         A[0, 0], A[0, 1], A[0, 2] = a00 / c, a01 / c, a02 / c
         A[1, 0], A[1, 1], A[1, 2] = a01 / c, a11 / c, a12 / c
         A[2, 0], A[2, 1], A[2, 2] = a02 / c, a12 / c, a22 / c
@@ -1284,37 +1223,9 @@ def neighbour_scatter(counts, dist, offsets, k):
             dd = dist[p]
             if m == k and dd >= best_d[k - 1]:
                 continue
-            q = m if m < k else k - 1
-            while q > 0 and best_d[q - 1] > dd:
-                if q < k:
-                    best_d[q] = best_d[q - 1]
-                    best_j[q] = best_j[q - 1]
-                q -= 1
-            best_d[q] = dd
-            best_j[q] = p
-            if m < k:
-                m += 1
+            m = _keep_nearest(best_d, best_j, m, k, dd, p)
         start += counts[i]
-        sx = sy = sz = 0.0
-        for t in range(m):
-            p = best_j[t]
-            sx += offsets[p, 0]
-            sy += offsets[p, 1]
-            sz += offsets[p, 2]
-        c = max(m, 1)
-        mx, my, mz = sx / c, sy / c, sz / c
-        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
-        for t in range(m):
-            p = best_j[t]
-            ex = offsets[p, 0] - mx
-            ey = offsets[p, 1] - my
-            ez = offsets[p, 2] - mz
-            a00 += ex * ex
-            a01 += ex * ey
-            a02 += ex * ez
-            a11 += ey * ey
-            a12 += ey * ez
-            a22 += ez * ez
+        _mx, _my, _mz, a00, a01, a02, a11, a12, a22 = _scatter3(offsets, best_j, m)
         out[i, 0, 0], out[i, 0, 1], out[i, 0, 2] = a00, a01, a02
         out[i, 1, 0], out[i, 1, 1], out[i, 1, 2] = a01, a11, a12
         out[i, 2, 0], out[i, 2, 1], out[i, 2, 2] = a02, a12, a22

@@ -22,7 +22,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._numba_shared import _argsort_stable, _jacobi3, _search_left, _sorted_copy
+from ._numba_shared import (
+    _argsort_stable,
+    _keep_nearest,
+    _scatter3,
+    _search_left,
+    _sorted_copy,
+    _sorted_eig3,
+)
 
 __all__ = [
     "best_over_links",
@@ -517,6 +524,8 @@ def object_plane(sub, kept, cand, ax_tol, lat_tol, rays_w, model_error_m, radius
     bj = np.empty(k, dtype=np.int64)
     A = np.empty((3, 3))
     V = np.empty((3, 3))
+    lam = np.empty(3)
+    vec = np.empty((3, 3))
     n_out = 0
     for t in range(m):
         i = cand[t]
@@ -552,57 +561,18 @@ def object_plane(sub, kept, cand, ax_tol, lat_tol, rays_w, model_error_m, radius
             dd = ex * ex + ey * ey + ez * ez
             if dd >= r2 or (cnt == k and dd >= bd[k - 1]):
                 continue
-            q = cnt if cnt < k else k - 1
-            while q > 0 and bd[q - 1] > dd:
-                if q < k:
-                    bd[q] = bd[q - 1]
-                    bj[q] = bj[q - 1]
-                q -= 1
-            bd[q] = dd
-            bj[q] = j
-            if cnt < k:
-                cnt += 1
+            cnt = _keep_nearest(bd, bj, cnt, k, dd, j)
         if cnt < min_nb:
             continue
-        mx = my = mz = 0.0
-        for u in range(cnt):
-            j = bj[u]
-            mx += sub[j, 0]
-            my += sub[j, 1]
-            mz += sub[j, 2]
-        mx /= cnt
-        my /= cnt
-        mz /= cnt
-        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
-        for u in range(cnt):
-            j = bj[u]
-            ex = sub[j, 0] - mx
-            ey = sub[j, 1] - my
-            ez = sub[j, 2] - mz
-            a00 += ex * ex
-            a01 += ex * ey
-            a02 += ex * ez
-            a11 += ey * ey
-            a12 += ey * ez
-            a22 += ez * ez
+        mx, my, mz, a00, a01, a02, a11, a12, a22 = _scatter3(sub, bj, cnt)
         A[0, 0], A[0, 1], A[0, 2] = a00 / cnt, a01 / cnt, a02 / cnt
         A[1, 0], A[1, 1], A[1, 2] = a01 / cnt, a11 / cnt, a12 / cnt
         A[2, 0], A[2, 1], A[2, 2] = a02 / cnt, a12 / cnt, a22 / cnt
-        _jacobi3(A, V)
-        d0, d1, d2 = A[0, 0], A[1, 1], A[2, 2]
-        o0, o1, o2 = 0, 1, 2
-        if d1 < d0:
-            o0, o1 = o1, o0
-            d0, d1 = d1, d0
-        if d2 < d1:
-            o1, o2 = o2, o1
-            d1, d2 = d2, d1
-        if d1 < d0:
-            o0, o1 = o1, o0
-            d0, d1 = d1, d0
+        _sorted_eig3(A, V, lam, vec)
+        d0, d1, d2 = lam[0], lam[1], lam[2]
         if not d1 >= d2 / 16.0:  # a line of points: the plane is free to turn
             continue
-        n0, n1, n2 = V[0, o0], V[1, o0], V[2, o0]
+        n0, n1, n2 = vec[0, 0], vec[1, 0], vec[2, 0]
         h = (px - mx) * n0 + (py - my) * n1 + (pz - mz) * n2
         a_t = ax_tol[i] - model_error_m
         l_t = lat_tol[i] - model_error_m

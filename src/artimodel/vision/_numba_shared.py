@@ -21,7 +21,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["_argsort_stable", "_jacobi3", "_search_left", "_sorted_copy"]
+__all__ = [
+    "_argsort_stable",
+    "_jacobi3",
+    "_keep_nearest",
+    "_scatter3",
+    "_search_left",
+    "_sorted_copy",
+    "_sorted_eig3",
+]
 
 
 @njit(cache=True)
@@ -116,3 +124,70 @@ def _jacobi3(A, V):
                     vkq = V[k, q]
                     V[k, p] = c * vkp - s * vkq
                     V[k, q] = s * vkp + c * vkq
+
+
+@njit(cache=True)
+def _sorted_eig3(A, V, lam, vec):
+    """Eigenvalues ``lam`` (3,) ascending and the matching eigenvectors as the columns of
+    ``vec`` (3, 3) of the symmetric ``A`` (destroyed; ``V`` scratch)."""
+    _jacobi3(A, V)
+    o0, o1, o2 = 0, 1, 2
+    d0, d1, d2 = A[0, 0], A[1, 1], A[2, 2]
+    if d1 < d0:
+        o0, o1 = o1, o0
+        d0, d1 = d1, d0
+    if d2 < d1:
+        o1, o2 = o2, o1
+        d1, d2 = d2, d1
+    if d1 < d0:
+        o0, o1 = o1, o0
+        d0, d1 = d1, d0
+    lam[0], lam[1], lam[2] = d0, d1, d2
+    for k in range(3):
+        vec[k, 0] = V[k, o0]
+        vec[k, 1] = V[k, o1]
+        vec[k, 2] = V[k, o2]
+
+
+@njit(cache=True)
+def _scatter3(pts, idx, m):
+    """Mean and scatter matrix (sums of the centred products, not divided) of the points
+    ``pts[idx[:m]]`` (pts (n, 3)): ``(mx, my, mz, a00, a01, a02, a11, a12, a22)``; the mean of
+    no point is 0."""
+    sx = sy = sz = 0.0
+    for t in range(m):
+        p = idx[t]
+        sx += pts[p, 0]
+        sy += pts[p, 1]
+        sz += pts[p, 2]
+    c = max(m, 1)
+    mx, my, mz = sx / c, sy / c, sz / c
+    a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+    for t in range(m):
+        p = idx[t]
+        ex = pts[p, 0] - mx
+        ey = pts[p, 1] - my
+        ez = pts[p, 2] - mz
+        a00 += ex * ex
+        a01 += ex * ey
+        a02 += ex * ez
+        a11 += ey * ey
+        a12 += ey * ez
+        a22 += ez * ez
+    return mx, my, mz, a00, a01, a02, a11, a12, a22
+
+
+@njit(cache=True)
+def _keep_nearest(best_d, best_j, m, k, dd, j):
+    """Insert the candidate ``j`` at distance ``dd`` into the ascending k-nearest lists
+    ``best_d`` / ``best_j`` that hold ``m`` entries (the last one drops out when they are full;
+    the caller has already rejected a candidate no nearer than the k-th); returns the new count."""
+    q = m if m < k else k - 1
+    while q > 0 and best_d[q - 1] > dd:
+        if q < k:
+            best_d[q] = best_d[q - 1]
+            best_j[q] = best_j[q - 1]
+        q -= 1
+    best_d[q] = dd
+    best_j[q] = j
+    return m + 1 if m < k else m
