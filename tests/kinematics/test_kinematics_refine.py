@@ -256,7 +256,7 @@ def test_simulated_dishwasher_seen_from_both_sides(tmp_path):
     its outer face, the open ones (the reference) its inner face. The refinement with the other
     face starts from the screw axis of the frames that see the reference's face; from the axis
     of all tracked poses (the outer face registered onto the inner one) the thickness came out 5
-    to 7 mm and the axis 34 to 37 mm off on every random state of this recording (measured
+    to 6 mm and the axis 35 to 36 mm off on every random state 0-2 of this recording (measured
     0.06 to 0.78 deg / 0.8 to 6.8 mm, thickness 55 to 59 mm, with the same-side start)."""
     pytest.importorskip("pybullet")
     from artimodel.io.recording import load_recording

@@ -47,16 +47,17 @@ uses that in three stages:
 
 **The joint from the clouds alone** (a placeholder coarse joint, as ``joints=[]``; the standard
 evaluation's cached clouds, seeds 0-2 x random states 0-2, 9 runs per object; median (max) axis
-error in degrees / axis position error in mm; before -> after the changes below)::
+error in degrees / axis position error in mm; before -> after the changes below and the
+other face's start from the frames that see the reference's face)::
 
     car_door            0.12 (0.2) / 3.6 (8.2)     ->  0.15 (0.4) / 1.0 (7.2)
-    cabinet_door        0.20 (0.3) / 4.6 (11.5)    ->  0.10 (0.4) / 8.2 (25.3)
-    dishwasher          0.80 (1.6) / 17.2 (36.5)   ->  0.70 (1.6) / 3.3 (35.7)
+    cabinet_door        0.20 (0.3) / 4.6 (11.5)    ->  0.16 (0.4) / 7.6 (21.5)
+    dishwasher          0.80 (1.6) / 17.2 (36.5)   ->  0.43 (0.9) / 3.8 (7.3)
     drawer              0.10 (0.2)                 ->  0.14 (0.4)
     Microwave_7236      1.53 (33.2) / 2.0 (211)    ->  0.35 (1.4) / 8.0 (46.9)
     CabinetTall door    6.27 (9.1) / 1.0 (1.7)     ->  0.98 (3.0) / 0.7 (2.3)
     CabinetTall drawer  74 (90), 9 of 9 revolute   ->  0.98 (89), 1 of 9 revolute
-    Faucet_148 lever    46 (89)                    ->  71 (90): not found (the arm hides it)
+    Faucet_148 lever    46 (89)                    ->  74 (81): not found (the arm hides it)
 
 **What the CabinetTall_46236 door, drawer and the Microwave_7236 taught** (the standard
 evaluation's recordings, seeds 0-2, random states 0-2, the joint from the clouds alone with a
@@ -1831,9 +1832,6 @@ def refine_joints_from_clouds(
         slide[ref] = np.eye(4)
         _track_translation(slide, src, targets, usable, ref, small, voxel, tau, radii_track)
 
-        def joint_of(P, mode="all"):
-            return joint_along(_screw(P, [ref, *ok], ref, src, min_sweep_deg, True, mode))
-
         def joint_along(screw):
             jtype, a, o, s_ok = screw
             s = np.full(K, np.nan)
@@ -1852,12 +1850,11 @@ def refine_joints_from_clouds(
             ]
             return (jtype, a, o, s, win), float(np.median(c)) if c else math.inf
 
-        # The joint each tracking gives, on the frames' moving candidates: the rigid poses of a
-        # slide tracked astray (turns about axes that differ from frame to frame) give a joint
-        # that explains the frames poorly. Of two joints that explain them alike, the one with
-        # fewer parameters (the slide: no axis point) is taken.
-        # of the rigid poses' joints (every frame's rotation, or only those that agree: see
-        # _screw), the one that explains the frames best
+        # The joint each tracking gives, judged on the frames' moving candidates: the rigid
+        # poses of a slide tracked astray (turns about axes that differ from frame to frame)
+        # give a joint that explains the frames poorly. Of the rigid poses' joints (every
+        # frame's rotation, or only those that agree: see _screw) the one that explains the
+        # frames best; of it and the slide, the slide on a tie (fewer parameters: no axis point)
         screws = []
         for m in ("all", "sequential", "consensus"):
             sc = _screw(rigid, [ref, *ok], ref, src, min_sweep_deg, True, m)
@@ -1866,7 +1863,7 @@ def refine_joints_from_clouds(
             ):  # the same frames give the same joint
                 screws.append(sc)
         j_rigid, c_rigid = min((joint_along(sc) for sc in screws), key=lambda jc: jc[1])
-        j_slide, c_slide = joint_of(slide)
+        j_slide, c_slide = joint_along(_screw(slide, [ref, *ok], ref, src, min_sweep_deg, True))
         info.slide_cost_ratio = c_slide / max(c_rigid, 1e-12)
         take_slide = info.slide_cost_ratio <= 1.0
         poses[:] = slide if take_slide else rigid
@@ -1979,12 +1976,14 @@ def refine_joints_from_clouds(
         of the frames that see the reference frame's face. In the frames that see the other face
         stage 2's rigid ICP registered the reference face onto it, one thickness along the
         normal, which moved the axis point; from that start the thickness search fitted the
-        dishwasher's 50 mm door as 4 to 8 mm thick and put the axis 29 to 37 mm off (5 of 8 runs
-        on small simulated recordings; 0.4 to 7 mm from this start, the thickness 52 to 59 mm).
+        dishwasher's 50 mm door as 5 to 7 mm thick and put the axis 34 to 37 mm off (8 of 12
+        runs: 12-frame recordings, seeds 0-3, random states 0-2; 0.0 to 8.4 mm from this start,
+        the thickness 55 to 62 mm).
         Every tracked frame's state is the rotation of its pose about the new axis. The start is
         kept when those frames alone do not show the rotation."""
         a0, _o0, _s0, win0, src0 = start
-        same = [k for k in ok if k not in set(other_side)]
+        seen_other = set(other_side)
+        same = [k for k in ok if k not in seen_other]
         sc = _screw(poses, [ref, *same], ref, src0, min_sweep_deg)
         if sc is None or sc[0] is not JointType.REVOLUTE:
             return start

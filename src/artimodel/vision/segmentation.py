@@ -273,6 +273,9 @@ def ransac_plane(
     """
     n = len(points)
     sw = None
+    kern = _kernels()
+    # (the numba kernels' gathers and inlier passes need C-ordered float64 points)
+    fast = kern is not None and points.flags.c_contiguous and points.dtype == np.float64
     if weights is None:
         sub = (
             points
@@ -283,9 +286,7 @@ def ransac_plane(
     else:
         cw = np.cumsum(weights)
         total = float(cw[-1])
-        kern = _kernels()
         # (the numba kernel: the searches and gathers of the numpy lines, the same rows)
-        fast = kern is not None and points.flags.c_contiguous and points.dtype == np.float64
         if n <= max_score_points:
             sub, sw = points, weights
         else:
@@ -300,7 +301,6 @@ def ransac_plane(
             tri = kern.weighted_rows(points, cw, u.reshape(-1), total).reshape(n_iterations, 3, 3)
         else:
             tri = np.take(points, np.minimum(np.searchsorted(cw, u * total), n - 1), axis=0)
-    kern = _kernels()
     if kern is not None:  # the lines below in one compiled pass (the same operations)
         nrm, d = kern.plane_hypotheses(np.ascontiguousarray(tri, dtype=np.float64))
     else:
@@ -335,7 +335,7 @@ def ransac_plane(
     # refine on an even spread of the points (at most max_fit_points inliers are fitted anyway);
     # the inliers among all the points are counted once, with the final plane
     step = max(1, n // (4 * max_fit_points))
-    if kern is not None and points.flags.c_contiguous and points.dtype == np.float64:
+    if fast:
         # the lines below with the inlier decisions and the gathers in compiled passes (the
         # fits are numpy's, on the same points)
         for _ in range(2):

@@ -722,9 +722,7 @@ class Neighbours:
         if seed_tree is None:
             seed_tree = tree if same else cKDTree(seeds)
         rec = seed_tree.sparse_distance_matrix(tree, radius, output_type="ndarray")
-        from . import organised as _org  # (the numba kernels, when importable)
-
-        kern = _org.get_kernels() if _org.USE_NUMBA else None
+        kern = _kernels()
         if kern is not None:
             rows, cols, dist, counts, offsets = kern.group_pairs(
                 np.ascontiguousarray(rec["i"], dtype=np.int64),
@@ -898,9 +896,7 @@ def _interval_counts(
     step = np.pi / T
     # (np.hypot, np.arcsin and boolean indexing cost several times more than sqrt, arctan2 and
     # np.compress; the results are the same to the last bits)
-    from . import organised as _org  # (the numba kernels, when importable)
-
-    kern = _org.get_kernels() if _org.USE_NUMBA else None
+    kern = _kernels()
     if kern is not None:
         # the lines below but the two arctan2 (numpy's own, vectorised) in two compiled passes
         if split is None:
@@ -956,9 +952,7 @@ def _argmin_circular(count: NDArray[np.float64], smooth_bins: int) -> NDArray[np
             float
         )
         w /= w.sum()
-        from . import organised as _org  # (the numba kernels, when importable)
-
-        kern = _org.get_kernels() if _org.USE_NUMBA else None
+        kern = _kernels()
         if kern is not None:
             return kern.argmin_circular(np.ascontiguousarray(count, dtype=np.float64), w, step)
         pad = np.concatenate(
