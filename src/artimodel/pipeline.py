@@ -291,13 +291,18 @@ def _grasp_points(joints: list[Joint], demos: list, state: NDArray) -> dict[int,
 
 
 def _joint_from_clouds(
-    rep: BuildReport, seen: NDArray[np.int64], eye: NDArray[np.float64], params: BuildParams
+    rep: BuildReport,
+    seen: NDArray[np.int64],
+    eye: NDArray[np.float64],
+    params: BuildParams,
+    why: str = "the node traces show no moving link",
 ) -> tuple[list[Joint], NDArray[np.float64] | None]:
     """The vision-only joint from the object clouds alone, for when the skeleton node traces show
-    none: ``kinematics.refine_joints_from_clouds`` without a coarse joint, on three random
-    subsamples of the moving points that must agree (``n_trials=3``). Returns the joints and the
-    states of the ``seen`` frames, shape (n_seen, n_joints); ([], None) with a note in ``rep``
-    when the clouds show no consistent moving part."""
+    none, or a chain that the clouds do not confirm (``why`` begins the notes):
+    ``kinematics.refine_joints_from_clouds`` without a coarse joint, on three random subsamples
+    of the moving points that must agree (``n_trials=3``). Returns the joints and the states of
+    the ``seen`` frames, shape (n_seen, n_joints); ([], None) with a note in ``rep`` when the
+    clouds show no consistent moving part."""
     from .kinematics import refine_joints_from_clouds
 
     clouds = [rep.observations[k].points for k in seen]
@@ -314,17 +319,14 @@ def _joint_from_clouds(
             n_trials=3,
         )
     except KinematicsError as exc:
-        rep.notes.append(f"the node traces show no moving link, nor do the object clouds: {exc}")
+        rep.notes.append(f"{why}, nor do the object clouds show one moving part: {exc}")
         return [], None
     if not info.refined:
-        rep.notes.append(
-            f"the node traces show no moving link, nor do the object clouds: {info.reason}"
-        )
+        rep.notes.append(f"{why}, nor do the object clouds show one moving part: {info.reason}")
         return [], None
     rep.notes.append(
-        "the node traces show no moving link; the object clouds show one: a "
-        f"{joints[0].type.value} joint (three random subsamples agree within "
-        f"{info.axis_spread_deg:.1f} deg)"
+        f"{why}; the object clouds show one moving part: a {joints[0].type.value} joint (three "
+        f"random subsamples agree within {info.axis_spread_deg:.1f} deg)"
     )
     return joints, states
 
@@ -457,11 +459,28 @@ def build_model(
                     return_info=True,
                 )
                 not_refined = None if rinfo.refined else rinfo.reason
+                type_changed = rinfo.type_changed and len(rep.trace_joints) > 1
             except KinematicsError as exc:
-                not_refined = str(exc)
+                not_refined, type_changed = str(exc), False
+            if type_changed:
+                # the clouds do not confirm the traces' chain (its refinement re-decides a joint
+                # type from screw axes): one moving part sought on the clouds alone, the coarse
+                # chain kept when none is consistent (measured once: Microwave_7236 seed 2, whose
+                # two-node skeleton gave two joints 60 deg off, 0.2-0.4 deg as one joint)
+                found, found_states = _joint_from_clouds(
+                    rep,
+                    seen,
+                    eye,
+                    params,
+                    why=f"the chain refinement re-decided a type of the node traces' "
+                    f"{[j.type.value for j in rep.trace_joints]} joints",
+                )
+                if found:
+                    refined, refined_states, not_refined = found, found_states, None
+                    rep.vision_joint_count = n_joints = len(found)
             rep.timings["refine"] = time.perf_counter() - t_ref
             if not_refined is None:
-                if rinfo.chain_failed:
+                if not type_changed and rinfo.chain_failed:
                     # the clouds show one rigidly moving part where the node traces put a chain
                     # (a skeleton line that flips across the object as a door opens)
                     rep.notes.append(
@@ -469,11 +488,11 @@ def build_model(
                         f"object clouds show one ({rinfo.chain_failed}): vision-only joint count "
                         f"{len(refined)}"
                     )
-                    rep.vision_joint_count = len(refined)
+                    rep.vision_joint_count = n_joints = len(refined)
                 rep.trace_joints = refined
                 rep.trace_analysis.joints = refined
                 rep.trace_analysis.frame_states = refined_states
-            else:
+            elif not type_changed:  # (else _joint_from_clouds wrote the note)
                 rep.notes.append(f"trace joints not refined on the object clouds: {not_refined}")
     else:
         rep.notes.append(

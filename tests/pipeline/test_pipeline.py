@@ -117,3 +117,47 @@ def test_joint_from_the_clouds_when_the_node_traces_show_none(car_door_recording
     assert j.type is JointType.REVOLUTE
     assert math.degrees(axis_angle_error(j.axis, gt.axis)) <= 1.0
     assert any("the object clouds show one" in n for n in report.notes)
+
+
+def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces_chain(
+    car_door_recording, monkeypatch
+):
+    """When the node traces put a chain and its refinement on the clouds re-decides a joint type
+    (the clouds do not confirm the chain: Microwave_7236 seed 2, whose two-node skeleton gave
+    two joints 60 deg off), one moving part is sought on the clouds alone, and the vision-only
+    count follows it. Here the traces' analysis is made to return the car door's joint plus a
+    child 30 deg off, and the chain refinement to report a type change."""
+    import dataclasses
+
+    import artimodel.kinematics as kin
+    from artimodel.kinematics.refine import RefineInfo
+
+    real_analyse, real_refine = kin.analyse_traces, kin.refine_joints_from_clouds
+
+    def chain(*args, **kwargs):
+        res = real_analyse(*args, **kwargs)
+        j = res.joints[0]
+        tilt = np.array([[1.0, 0.0, 0.0], [0.0, 0.866, -0.5], [0.0, 0.5, 0.866]])
+        child = dataclasses.replace(j, axis=tilt @ j.axis, name="child", parent=0)
+        states = np.column_stack([res.frame_states[:, 0]] * 2)
+        count = dataclasses.replace(res.count, n_joints=2)
+        return dataclasses.replace(res, count=count, joints=[j, child], frame_states=states)
+
+    def refine(joints, clouds, states, **kwargs):
+        if len(joints) > 1:  # the chain: its refinement changes a type, the coarse joints back
+            info = RefineInfo(refined=False, reason="types changed (test)", type_changed=True)
+            return joints, states, info
+        return real_refine(joints, clouds, states, **kwargs)
+
+    monkeypatch.setattr(kin, "analyse_traces", chain)
+    monkeypatch.setattr(kin, "refine_joints_from_clouds", refine)
+    import artimodel.pipeline as pipeline
+
+    _model, report = pipeline.build_model(car_door_recording)
+    gt = car_door_recording.ground_truth.joints[0]
+    assert report.vision_joint_count == 1 and len(report.trace_joints) == 1
+    j = report.trace_joints[0]
+    assert j.type is JointType.REVOLUTE
+    assert math.degrees(axis_angle_error(j.axis, gt.axis)) <= 1.0
+    assert report.trace_analysis.frame_states.shape[1] == 1
+    assert any("re-decided a type" in n and "show one moving part" in n for n in report.notes)
