@@ -331,6 +331,81 @@ def _joint_from_clouds(
     return joints, states
 
 
+def _still_joints(joints: list[Joint], min_sweep_deg: float = 10.0, min_travel_m: float = 0.005):
+    """Names (or indices) of the joints whose range shows no motion: a revolute joint sweeping
+    less than ``min_sweep_deg`` (below it the refinement types no revolute joint) or a slide
+    travelling less than ``min_travel_m`` (``fit_joint``'s rigid threshold)."""
+    out = []
+    for i, j in enumerate(joints):
+        span = float(j.upper - j.lower)
+        if (j.type is JointType.REVOLUTE and math.degrees(span) < min_sweep_deg) or (
+            j.type is JointType.PRISMATIC and span < min_travel_m
+        ):
+            out.append(j.name or str(i))
+    return out
+
+
+def _refine_trace_joints(
+    rep: BuildReport, seen: NDArray[np.int64], eye: NDArray[np.float64], params: BuildParams
+) -> None:
+    """Refine the node traces' joints on the object clouds of the ``seen`` frames
+    (``kinematics.refine_joints_from_clouds``), in place: ``rep.trace_joints``, its
+    ``trace_analysis`` (joints, frame_states), ``vision_joint_count`` and notes.
+
+    The clouds decide the number of moving parts where they contradict the traces' chain:
+    when the chain refinement finds no chain (its one-joint fallback), re-decides a joint type
+    (the clouds do not confirm the chain) or leaves a joint that does not move
+    (:func:`_still_joints`), one moving part is sought on the clouds alone
+    (:func:`_joint_from_clouds`, three agreeing trials) in the last two cases, and the coarse
+    chain kept when none is consistent. Measured once: Microwave_7236 seed 2, whose two-node
+    skeleton gave two joints 60 deg off, 0.2-0.4 deg as one joint; the noise-free cabinet door,
+    whose chain refinement kept a child sweeping 0.7 deg about an axis 1.2 km away.
+    """
+    from .kinematics import refine_joints_from_clouds
+
+    n_trace = len(rep.trace_joints)
+    try:
+        refined, refined_states, rinfo = refine_joints_from_clouds(
+            rep.trace_joints,
+            [rep.observations[k].points for k in seen],
+            rep.trace_analysis.frame_states,
+            view_point=eye,
+            random_state=params.random_state,
+            return_info=True,
+        )
+    except KinematicsError as exc:
+        rep.notes.append(f"trace joints not refined on the object clouds: {exc}")
+        return
+    unconfirmed = ""
+    if n_trace > 1 and rinfo.type_changed:
+        unconfirmed = (
+            "the chain refinement re-decided a type of the node traces' "
+            f"{[j.type.value for j in rep.trace_joints]} joints"
+        )
+    elif rinfo.refined and len(refined) > 1 and (still := _still_joints(refined)):
+        unconfirmed = f"the chain refinement leaves joint(s) {still} that do not move"
+    if unconfirmed:
+        found, found_states = _joint_from_clouds(rep, seen, eye, params, why=unconfirmed)
+        if not found:
+            return  # the coarse chain stays (the note says why)
+        refined, refined_states = found, found_states
+    elif not rinfo.refined:
+        rep.notes.append(f"trace joints not refined on the object clouds: {rinfo.reason}")
+        return
+    elif rinfo.chain_failed:
+        # the clouds show one rigidly moving part where the node traces put a chain (a skeleton
+        # line that flips across the object as a door opens)
+        rep.notes.append(
+            f"node traces suggest {n_trace} moving links, but the object clouds show one "
+            f"({rinfo.chain_failed}): vision-only joint count {len(refined)}"
+        )
+    if len(refined) != n_trace:
+        rep.vision_joint_count = len(refined)
+    rep.trace_joints = refined
+    rep.trace_analysis.joints = refined
+    rep.trace_analysis.frame_states = refined_states
+
+
 def build_model(
     recording,
     name: str | None = None,
@@ -362,7 +437,6 @@ def build_model(
         fit_joint_from_demos,
         make_state_reference,
         path_score,
-        refine_joints_from_clouds,
         refit_for_hand_slip,
         track_nodes,
     )
@@ -449,51 +523,9 @@ def build_model(
             rep.notes.append(f"node traces gave no joint: {exc}")
         if rep.trace_joints and params.refine_trace_joints:
             t_ref = time.perf_counter()
-            try:
-                refined, refined_states, rinfo = refine_joints_from_clouds(
-                    rep.trace_joints,
-                    [rep.observations[k].points for k in seen],
-                    rep.trace_analysis.frame_states,
-                    view_point=eye,
-                    random_state=params.random_state,
-                    return_info=True,
-                )
-                not_refined = None if rinfo.refined else rinfo.reason
-                type_changed = rinfo.type_changed and len(rep.trace_joints) > 1
-            except KinematicsError as exc:
-                not_refined, type_changed = str(exc), False
-            if type_changed:
-                # the clouds do not confirm the traces' chain (its refinement re-decides a joint
-                # type from screw axes): one moving part sought on the clouds alone, the coarse
-                # chain kept when none is consistent (measured once: Microwave_7236 seed 2, whose
-                # two-node skeleton gave two joints 60 deg off, 0.2-0.4 deg as one joint)
-                found, found_states = _joint_from_clouds(
-                    rep,
-                    seen,
-                    eye,
-                    params,
-                    why=f"the chain refinement re-decided a type of the node traces' "
-                    f"{[j.type.value for j in rep.trace_joints]} joints",
-                )
-                if found:
-                    refined, refined_states, not_refined = found, found_states, None
-                    rep.vision_joint_count = n_joints = len(found)
+            _refine_trace_joints(rep, seen, eye, params)
             rep.timings["refine"] = time.perf_counter() - t_ref
-            if not_refined is None:
-                if not type_changed and rinfo.chain_failed:
-                    # the clouds show one rigidly moving part where the node traces put a chain
-                    # (a skeleton line that flips across the object as a door opens)
-                    rep.notes.append(
-                        f"node traces suggest {len(rep.trace_joints)} moving links, but the "
-                        f"object clouds show one ({rinfo.chain_failed}): vision-only joint count "
-                        f"{len(refined)}"
-                    )
-                    rep.vision_joint_count = n_joints = len(refined)
-                rep.trace_joints = refined
-                rep.trace_analysis.joints = refined
-                rep.trace_analysis.frame_states = refined_states
-            elif not type_changed:  # (else _joint_from_clouds wrote the note)
-                rep.notes.append(f"trace joints not refined on the object clouds: {not_refined}")
+            n_joints = len(rep.trace_joints)
     else:
         rep.notes.append(
             f"skeletons in {n_seen} frame(s) only (rest frames aside): no node traces, no joint "

@@ -119,14 +119,16 @@ def test_joint_from_the_clouds_when_the_node_traces_show_none(car_door_recording
     assert any("the object clouds show one" in n for n in report.notes)
 
 
+@pytest.mark.parametrize("unconfirmed", ["type changed", "child still"])
 def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces_chain(
-    car_door_recording, monkeypatch
+    car_door_recording, monkeypatch, unconfirmed
 ):
     """When the node traces put a chain and its refinement on the clouds re-decides a joint type
-    (the clouds do not confirm the chain: Microwave_7236 seed 2, whose two-node skeleton gave
-    two joints 60 deg off), one moving part is sought on the clouds alone, and the vision-only
-    count follows it. Here the traces' analysis is made to return the car door's joint plus a
-    child 30 deg off, and the chain refinement to report a type change."""
+    (Microwave_7236 seed 2, whose two-node skeleton gave two joints 60 deg off) or leaves a joint
+    that does not move (the noise-free cabinet door: a child sweeping 0.7 deg), the clouds do not
+    confirm the chain: one moving part is sought on the clouds alone, and the vision-only count
+    follows it. Here the traces' analysis is made to return the car door's joint plus a child
+    30 deg off, and the chain refinement to report the type change or the still child."""
     import dataclasses
 
     import artimodel.kinematics as kin
@@ -144,10 +146,12 @@ def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces_chain(
         return dataclasses.replace(res, count=count, joints=[j, child], frame_states=states)
 
     def refine(joints, clouds, states, **kwargs):
-        if len(joints) > 1:  # the chain: its refinement changes a type, the coarse joints back
-            info = RefineInfo(refined=False, reason="types changed (test)", type_changed=True)
-            return joints, states, info
-        return real_refine(joints, clouds, states, **kwargs)
+        if len(joints) < 2:
+            return real_refine(joints, clouds, states, **kwargs)
+        if unconfirmed == "type changed":  # the coarse joints come back
+            return joints, states, RefineInfo(reason="types changed (test)", type_changed=True)
+        still = dataclasses.replace(joints[1], lower=0.0, upper=math.radians(0.7))
+        return [joints[0], still], states, RefineInfo(refined=True)
 
     monkeypatch.setattr(kin, "analyse_traces", chain)
     monkeypatch.setattr(kin, "refine_joints_from_clouds", refine)
@@ -160,4 +164,5 @@ def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces_chain(
     assert j.type is JointType.REVOLUTE
     assert math.degrees(axis_angle_error(j.axis, gt.axis)) <= 1.0
     assert report.trace_analysis.frame_states.shape[1] == 1
-    assert any("re-decided a type" in n and "show one moving part" in n for n in report.notes)
+    why = "re-decided a type" if unconfirmed == "type changed" else "['child'] that do not move"
+    assert any(why in n and "show one moving part" in n for n in report.notes), report.notes
