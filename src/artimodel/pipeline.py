@@ -345,21 +345,31 @@ def _still_joints(joints: list[Joint], min_sweep_deg: float = 10.0, min_travel_m
     return out
 
 
+#: Random subsamples on which a single trace joint is refined; they must agree (see
+#: ``kinematics.refine_joints_from_clouds``'s ``n_trials``).
+TRACE_TRIALS = 3
+
+
 def _refine_trace_joints(
     rep: BuildReport, seen: NDArray[np.int64], eye: NDArray[np.float64], params: BuildParams
-) -> None:
+) -> bool:
     """Refine the node traces' joints on the object clouds of the ``seen`` frames
     (``kinematics.refine_joints_from_clouds``), in place: ``rep.trace_joints``, its
-    ``trace_analysis`` (joints, frame_states), ``vision_joint_count`` and notes.
+    ``trace_analysis`` (joints, frame_states), ``vision_joint_count`` and notes. Returns whether
+    the joint was also sought on the clouds alone (:func:`_joint_from_clouds`).
 
-    The clouds decide the number of moving parts where they contradict the traces' chain:
-    when the chain refinement finds no chain (its one-joint fallback), re-decides a joint type
-    (the clouds do not confirm the chain) or leaves a joint that does not move
-    (:func:`_still_joints`), one moving part is sought on the clouds alone
-    (:func:`_joint_from_clouds`, three agreeing trials) in the last two cases, and the coarse
-    chain kept when none is consistent. Measured once: Microwave_7236 seed 2, whose two-node
-    skeleton gave two joints 60 deg off, 0.2-0.4 deg as one joint; the noise-free cabinet door,
-    whose chain refinement kept a child sweeping 0.7 deg about an axis 1.2 km away.
+    A single joint is refined on ``TRACE_TRIALS`` random subsamples that must agree; measured on
+    the standard evaluation's recordings, the joints they refused were 26 to 82 deg off (tap,
+    Faucet_148: the hand hides the lever), those they kept 0.01 to 0.55 deg off with the trials
+    within 1.1 deg of each other. A chain is refined once. The clouds overrule the traces where
+    they do not confirm them: when the trials of a single joint disagree, the chain refinement
+    re-decides a joint type or leaves a joint that does not move (:func:`_still_joints`), one
+    moving part is sought on the clouds alone; when none is consistent, a single joint is
+    dropped (no vision-only joint) and a chain kept as the traces gave it. When the chain
+    refinement finds no chain it refines one joint itself (``rinfo.chain_failed``). Measured
+    once: Microwave_7236 seed 2, whose two-node skeleton gave two joints 60 deg off, 0.2-0.4 deg
+    as one joint; the noise-free cabinet door, whose chain refinement kept a child sweeping
+    0.7 deg about an axis 1.2 km away.
     """
     from .kinematics import refine_joints_from_clouds
 
@@ -372,12 +382,15 @@ def _refine_trace_joints(
             view_point=eye,
             random_state=params.random_state,
             return_info=True,
+            n_trials=TRACE_TRIALS if n_trace == 1 else 1,
         )
     except KinematicsError as exc:
         rep.notes.append(f"trace joints not refined on the object clouds: {exc}")
-        return
+        return False
     unconfirmed = ""
-    if n_trace > 1 and rinfo.type_changed:
+    if n_trace == 1 and not rinfo.refined and rinfo.trials:
+        unconfirmed = f"the object clouds do not confirm the node traces' joint ({rinfo.reason})"
+    elif n_trace > 1 and rinfo.type_changed:
         unconfirmed = (
             "the chain refinement re-decided a type of the node traces' "
             f"{[j.type.value for j in rep.trace_joints]} joints"
@@ -387,11 +400,15 @@ def _refine_trace_joints(
     if unconfirmed:
         found, found_states = _joint_from_clouds(rep, seen, eye, params, why=unconfirmed)
         if not found:
-            return  # the coarse chain stays (the note says why)
+            if n_trace == 1:
+                rep.trace_joints = []
+                rep.trace_analysis.joints = []
+                rep.notes.append("no vision-only joint: the node traces' joint is dropped")
+            return True  # else the coarse chain stays (the note says why)
         refined, refined_states = found, found_states
     elif not rinfo.refined:
         rep.notes.append(f"trace joints not refined on the object clouds: {rinfo.reason}")
-        return
+        return False
     elif rinfo.chain_failed:
         # the clouds show one rigidly moving part where the node traces put a chain (a skeleton
         # line that flips across the object as a door opens)
@@ -404,6 +421,7 @@ def _refine_trace_joints(
     rep.trace_joints = refined
     rep.trace_analysis.joints = refined
     rep.trace_analysis.frame_states = refined_states
+    return bool(unconfirmed)
 
 
 def build_model(
@@ -501,6 +519,7 @@ def build_model(
     single_explains = rep.demo_fit is not None and rep.demo_path_score <= params.max_path_score
     n_joints = 1 if demos else 0
     n_seen = sum(len(n) > 0 for n in node_sets)
+    clouds_alone = False  # the vision-only joint was sought on the object clouds alone
     if n_seen >= 2:
         rep.traces = track_nodes(node_sets)
         try:
@@ -523,16 +542,16 @@ def build_model(
             rep.notes.append(f"node traces gave no joint: {exc}")
         if rep.trace_joints and params.refine_trace_joints:
             t_ref = time.perf_counter()
-            _refine_trace_joints(rep, seen, eye, params)
+            clouds_alone = _refine_trace_joints(rep, seen, eye, params)
             rep.timings["refine"] = time.perf_counter() - t_ref
-            n_joints = len(rep.trace_joints)
+            n_joints = max(len(rep.trace_joints), 1 if demos else 0)
     else:
         rep.notes.append(
             f"skeletons in {n_seen} frame(s) only (rest frames aside): no node traces, no joint "
             "count from vision"
         )
     vision_states = None if rep.trace_analysis is None else rep.trace_analysis.frame_states
-    if not rep.trace_joints and params.refine_trace_joints:
+    if not rep.trace_joints and params.refine_trace_joints and not clouds_alone:
         # the skeleton does not move where a part of the object does (a drawer below a tall
         # cabinet's body line): the moving part sought on the object clouds alone
         t_ref = time.perf_counter()
@@ -573,8 +592,9 @@ def build_model(
         joints = rep.trace_joints
     else:
         raise KinematicsError(
-            f"No joint found in {recording.path}: the skeleton nodes do not move and there are no "
-            "demonstrations; record frames while the object moves"
+            f"No joint found in {recording.path}: the skeleton nodes do not move, or the object "
+            "clouds do not confirm their motion (see the notes), and there are no demonstrations; "
+            "record frames while the object moves, or demonstrations"
         )
     rep.timings["kinematics"] = time.perf_counter() - t0
     report(progress, "joints", 1.0)

@@ -119,16 +119,18 @@ def test_joint_from_the_clouds_when_the_node_traces_show_none(car_door_recording
     assert any("the object clouds show one" in n for n in report.notes)
 
 
-@pytest.mark.parametrize("unconfirmed", ["type changed", "child still"])
+@pytest.mark.parametrize("unconfirmed", ["type changed", "child still", "trials disagree"])
 def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces_chain(
     car_door_recording, monkeypatch, unconfirmed
 ):
     """When the node traces put a chain and its refinement on the clouds re-decides a joint type
     (Microwave_7236 seed 2, whose two-node skeleton gave two joints 60 deg off) or leaves a joint
-    that does not move (the noise-free cabinet door: a child sweeping 0.7 deg), the clouds do not
-    confirm the chain: one moving part is sought on the clouds alone, and the vision-only count
-    follows it. Here the traces' analysis is made to return the car door's joint plus a child
-    30 deg off, and the chain refinement to report the type change or the still child."""
+    that does not move (the noise-free cabinet door: a child sweeping 0.7 deg), or the random
+    subsamples refining a single trace joint disagree (the tap), the clouds do not confirm the
+    traces: one moving part is sought on the clouds alone, and the vision-only count follows it.
+    Here the traces' analysis is made to return the car door's joint plus a child 30 deg off,
+    and the chain refinement to report the type change or the still child; or the single joint's
+    refinement to report trials that disagree."""
     import dataclasses
 
     import artimodel.kinematics as kin
@@ -146,6 +148,9 @@ def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces_chain(
         return dataclasses.replace(res, count=count, joints=[j, child], frame_states=states)
 
     def refine(joints, clouds, states, **kwargs):
+        if unconfirmed == "trials disagree" and len(joints) == 1:  # the trace joint's trials
+            trials = [RefineInfo(refined=True), RefineInfo(refined=True), RefineInfo()]
+            return joints, states, RefineInfo(reason="trials disagree (test)", trials=trials)
         if len(joints) < 2:
             return real_refine(joints, clouds, states, **kwargs)
         if unconfirmed == "type changed":  # the coarse joints come back
@@ -153,7 +158,8 @@ def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces_chain(
         still = dataclasses.replace(joints[1], lower=0.0, upper=math.radians(0.7))
         return [joints[0], still], states, RefineInfo(refined=True)
 
-    monkeypatch.setattr(kin, "analyse_traces", chain)
+    if unconfirmed != "trials disagree":
+        monkeypatch.setattr(kin, "analyse_traces", chain)
     monkeypatch.setattr(kin, "refine_joints_from_clouds", refine)
     import artimodel.pipeline as pipeline
 
@@ -164,5 +170,31 @@ def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces_chain(
     assert j.type is JointType.REVOLUTE
     assert math.degrees(axis_angle_error(j.axis, gt.axis)) <= 1.0
     assert report.trace_analysis.frame_states.shape[1] == 1
-    why = "re-decided a type" if unconfirmed == "type changed" else "['child'] that do not move"
+    why = {
+        "type changed": "re-decided a type",
+        "child still": "['child'] that do not move",
+        "trials disagree": "do not confirm the node traces' joint (trials disagree (test))",
+    }[unconfirmed]
     assert any(why in n and "show one moving part" in n for n in report.notes), report.notes
+
+
+def test_a_trace_joint_the_clouds_refuse_is_dropped(car_door_recording, monkeypatch):
+    """When the clouds confirm neither the node traces' single joint (its trials disagree) nor
+    any moving part of their own, there is no vision-only joint (measured: the refused joints
+    were 26 to 82 deg off), and the model's joint comes from the demonstrations."""
+    import artimodel.kinematics as kin
+    from artimodel.kinematics.refine import RefineInfo
+
+    def refuse(joints, clouds, states, **kwargs):
+        trials = [RefineInfo(), RefineInfo(), RefineInfo()]
+        return joints, states, RefineInfo(reason="no motion (test)", trials=trials)
+
+    monkeypatch.setattr(kin, "refine_joints_from_clouds", refuse)
+    import artimodel.pipeline as pipeline
+
+    model, report = pipeline.build_model(car_door_recording)
+    gt = car_door_recording.ground_truth.joints[0]
+    assert report.trace_joints == [] and report.vision_joint_count == 1
+    assert any("the node traces' joint is dropped" in n for n in report.notes), report.notes
+    assert any("demonstrations alone" in n for n in report.notes)
+    assert math.degrees(axis_angle_error(model.joints[0].axis, gt.axis)) <= 0.5
