@@ -43,6 +43,11 @@ __all__ = [
     "plan",
 ]
 
+#: Random subsamples of the moving points on which a vision-only joint is refined on the object
+#: clouds (a single trace joint, or one sought on the clouds alone); they must agree
+#: (``kinematics.refine_joints_from_clouds``'s ``n_trials``).
+CLOUD_TRIALS = 3
+
 
 @dataclass
 class BuildParams:
@@ -298,9 +303,9 @@ def _joint_from_clouds(
     why: str = "the node traces show no moving link",
 ) -> tuple[list[Joint], NDArray[np.float64] | None]:
     """The vision-only joint from the object clouds alone, for when the skeleton node traces show
-    none, or a chain that the clouds do not confirm (``why`` begins the notes):
-    ``kinematics.refine_joints_from_clouds`` without a coarse joint, on three random subsamples
-    of the moving points that must agree (``n_trials=3``). Returns the joints and the states of
+    none, or joints that the clouds do not confirm (``why`` begins the notes):
+    ``kinematics.refine_joints_from_clouds`` without a coarse joint, on ``CLOUD_TRIALS`` random
+    subsamples of the moving points that must agree. Returns the joints and the states of
     the ``seen`` frames, shape (n_seen, n_joints); ([], None) with a note in ``rep`` when the
     clouds show no consistent moving part."""
     from .kinematics import refine_joints_from_clouds
@@ -316,7 +321,7 @@ def _joint_from_clouds(
             view_point=eye,
             random_state=params.random_state,
             return_info=True,
-            n_trials=3,
+            n_trials=CLOUD_TRIALS,
         )
     except KinematicsError as exc:
         rep.notes.append(f"{why}, nor do the object clouds show one moving part: {exc}")
@@ -331,7 +336,9 @@ def _joint_from_clouds(
     return joints, states
 
 
-def _still_joints(joints: list[Joint], min_sweep_deg: float = 10.0, min_travel_m: float = 0.005):
+def _still_joints(
+    joints: list[Joint], min_sweep_deg: float = 10.0, min_travel_m: float = 0.005
+) -> list[str]:
     """Names (or indices) of the joints whose range shows no motion: a revolute joint sweeping
     less than ``min_sweep_deg`` (below it the refinement types no revolute joint) or a slide
     travelling less than ``min_travel_m`` (``fit_joint``'s rigid threshold)."""
@@ -345,11 +352,6 @@ def _still_joints(joints: list[Joint], min_sweep_deg: float = 10.0, min_travel_m
     return out
 
 
-#: Random subsamples on which a single trace joint is refined; they must agree (see
-#: ``kinematics.refine_joints_from_clouds``'s ``n_trials``).
-TRACE_TRIALS = 3
-
-
 def _refine_trace_joints(
     rep: BuildReport, seen: NDArray[np.int64], eye: NDArray[np.float64], params: BuildParams
 ) -> bool:
@@ -358,7 +360,7 @@ def _refine_trace_joints(
     ``trace_analysis`` (joints, frame_states), ``vision_joint_count`` and notes. Returns whether
     the joint was also sought on the clouds alone (:func:`_joint_from_clouds`).
 
-    A single joint is refined on ``TRACE_TRIALS`` random subsamples that must agree; measured on
+    A single joint is refined on ``CLOUD_TRIALS`` random subsamples that must agree; measured on
     the standard evaluation's recordings, the joints they refused were 26 to 82 deg off (tap,
     Faucet_148: the hand hides the lever), those they kept 0.01 to 0.55 deg off with the trials
     within 1.1 deg of each other. A chain is refined once. The clouds overrule the traces where
@@ -382,7 +384,7 @@ def _refine_trace_joints(
             view_point=eye,
             random_state=params.random_state,
             return_info=True,
-            n_trials=TRACE_TRIALS if n_trace == 1 else 1,
+            n_trials=CLOUD_TRIALS if n_trace == 1 else 1,
         )
     except KinematicsError as exc:
         rep.notes.append(f"trace joints not refined on the object clouds: {exc}")
@@ -593,8 +595,8 @@ def build_model(
     else:
         raise KinematicsError(
             f"No joint found in {recording.path}: the skeleton nodes do not move, or the object "
-            "clouds do not confirm their motion (see the notes), and there are no demonstrations; "
-            "record frames while the object moves, or demonstrations"
+            "clouds do not confirm their motion, and there are no demonstrations; record frames "
+            "while the object moves, or demonstrations"
         )
     rep.timings["kinematics"] = time.perf_counter() - t0
     report(progress, "joints", 1.0)

@@ -98,6 +98,15 @@ def test_frames_without_object_fall_back_to_the_demonstrations(car_door_recordin
     assert any("demonstrations alone" in n for n in report.notes)
 
 
+def _assert_one_vision_hinge(report, recording):
+    """The vision-only joints are one revolute joint within 1 deg of the recording's hinge."""
+    gt = recording.ground_truth.joints[0]
+    assert report.vision_joint_count == 1 and len(report.trace_joints) == 1
+    j = report.trace_joints[0]
+    assert j.type is JointType.REVOLUTE
+    assert math.degrees(axis_angle_error(j.axis, gt.axis)) <= 1.0
+
+
 def test_joint_from_the_clouds_when_the_node_traces_show_none(car_door_recording, monkeypatch):
     """When the skeleton node traces give no joint (a drawer below a tall cabinet's body line),
     the vision-only joint is sought on the object clouds alone: here the car door's hinge."""
@@ -111,16 +120,12 @@ def test_joint_from_the_clouds_when_the_node_traces_show_none(car_door_recording
     import artimodel.pipeline as pipeline
 
     _model, report = pipeline.build_model(car_door_recording)
-    gt = car_door_recording.ground_truth.joints[0]
-    assert report.vision_joint_count == 1 and len(report.trace_joints) == 1
-    j = report.trace_joints[0]
-    assert j.type is JointType.REVOLUTE
-    assert math.degrees(axis_angle_error(j.axis, gt.axis)) <= 1.0
+    _assert_one_vision_hinge(report, car_door_recording)
     assert any("the object clouds show one" in n for n in report.notes)
 
 
 @pytest.mark.parametrize("unconfirmed", ["type changed", "child still", "trials disagree"])
-def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces_chain(
+def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces(
     car_door_recording, monkeypatch, unconfirmed
 ):
     """When the node traces put a chain and its refinement on the clouds re-decides a joint type
@@ -164,11 +169,7 @@ def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces_chain(
     import artimodel.pipeline as pipeline
 
     _model, report = pipeline.build_model(car_door_recording)
-    gt = car_door_recording.ground_truth.joints[0]
-    assert report.vision_joint_count == 1 and len(report.trace_joints) == 1
-    j = report.trace_joints[0]
-    assert j.type is JointType.REVOLUTE
-    assert math.degrees(axis_angle_error(j.axis, gt.axis)) <= 1.0
+    _assert_one_vision_hinge(report, car_door_recording)
     assert report.trace_analysis.frame_states.shape[1] == 1
     why = {
         "type changed": "re-decided a type",
