@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -305,9 +305,9 @@ def _joint_from_clouds(
     """The vision-only joint from the object clouds alone, for when the skeleton node traces show
     none, or joints that the clouds do not confirm (``why`` begins the notes):
     ``kinematics.refine_joints_from_clouds`` without a coarse joint, on ``CLOUD_TRIALS`` random
-    subsamples of the moving points that must agree. Returns the joints and the states of
-    the ``seen`` frames, shape (n_seen, n_joints); ([], None) with a note in ``rep`` when the
-    clouds show no consistent moving part."""
+    subsamples of the moving points that must agree. Returns the joints and the states of the
+    ``seen`` frames, shape (n_seen, n_joints); ([], None) with a note in ``rep`` when the clouds
+    show no consistent moving part."""
     from .kinematics import refine_joints_from_clouds
 
     clouds = [rep.observations[k].points for k in seen]
@@ -338,18 +338,35 @@ def _joint_from_clouds(
 
 def _still_joints(
     joints: list[Joint], min_sweep_deg: float = 10.0, min_travel_m: float = 0.005
-) -> list[str]:
-    """Names (or indices) of the joints whose range shows no motion: a revolute joint sweeping
-    less than ``min_sweep_deg`` (below it the refinement types no revolute joint) or a slide
-    travelling less than ``min_travel_m`` (``fit_joint``'s rigid threshold)."""
+) -> list[int]:
+    """Indices of the joints whose range shows no motion: a revolute joint sweeping less than
+    ``min_sweep_deg`` (below it the refinement types no revolute joint) or a slide travelling
+    less than ``min_travel_m`` (``fit_joint``'s rigid threshold)."""
     out = []
     for i, j in enumerate(joints):
         span = float(j.upper - j.lower)
         if (j.type is JointType.REVOLUTE and math.degrees(span) < min_sweep_deg) or (
             j.type is JointType.PRISMATIC and span < min_travel_m
         ):
-            out.append(j.name or str(i))
+            out.append(i)
     return out
+
+
+def _without_joints(
+    joints: list[Joint], states: NDArray[np.float64], drop: list[int]
+) -> tuple[list[Joint], NDArray[np.float64]]:
+    """A chain without the joints ``drop`` (indices): each kept joint's parent becomes its
+    nearest kept ancestor (-1: the base); ``states`` shape (n_frames, n_joints) loses their
+    columns."""
+    keep = [i for i in range(len(joints)) if i not in set(drop)]
+    new_index = {old: new for new, old in enumerate(keep)}
+    out = []
+    for i in keep:
+        p = joints[i].parent
+        while p >= 0 and p not in new_index:
+            p = joints[p].parent
+        out.append(replace(joints[i], parent=new_index.get(p, -1)))
+    return out, np.asarray(states)[:, keep]
 
 
 def _refine_trace_joints(
@@ -364,14 +381,14 @@ def _refine_trace_joints(
     the standard evaluation's recordings, the joints they refused were 26 to 82 deg off (tap,
     Faucet_148: the hand hides the lever), those they kept 0.01 to 0.55 deg off with the trials
     within 1.1 deg of each other. A chain is refined once. The clouds overrule the traces where
-    they do not confirm them: when the trials of a single joint disagree, the chain refinement
-    re-decides a joint type or leaves a joint that does not move (:func:`_still_joints`), one
-    moving part is sought on the clouds alone; when none is consistent, a single joint is
-    dropped (no vision-only joint) and a chain kept as the traces gave it. When the chain
-    refinement finds no chain it refines one joint itself (``rinfo.chain_failed``). Measured
-    once: Microwave_7236 seed 2, whose two-node skeleton gave two joints 60 deg off, 0.2-0.4 deg
-    as one joint; the noise-free cabinet door, whose chain refinement kept a child sweeping
-    0.7 deg about an axis 1.2 km away.
+    they do not confirm them: when the trials of a single joint disagree or the chain
+    refinement re-decides a joint type, one moving part is sought on the clouds alone; when none
+    is consistent, a single joint is dropped (no vision-only joint) and a chain kept as the
+    traces gave it. A refined chain's joints that do not move (:func:`_still_joints`) are
+    dropped. When the chain refinement finds no chain it refines one joint itself
+    (``rinfo.chain_failed``). Measured once: Microwave_7236 seed 2, whose two-node skeleton gave
+    two joints 60 deg off, 0.2-0.4 deg as one joint; the noise-free cabinet door, whose chain
+    refinement kept a child sweeping 0.7 deg about an axis 1.2 km away.
     """
     from .kinematics import refine_joints_from_clouds
 
@@ -398,7 +415,12 @@ def _refine_trace_joints(
             f"{[j.type.value for j in rep.trace_joints]} joints"
         )
     elif rinfo.refined and len(refined) > 1 and (still := _still_joints(refined)):
-        unconfirmed = f"the chain refinement leaves joint(s) {still} that do not move"
+        names = [refined[i].name or str(i) for i in still]
+        refined, refined_states = _without_joints(refined, refined_states, still)
+        rep.notes.append(
+            f"the chain refinement leaves joint(s) {names} that do not move (a revolute joint "
+            f"under 10 deg, a slide under 5 mm): dropped, vision-only joint count {len(refined)}"
+        )
     if unconfirmed:
         found, found_states = _joint_from_clouds(rep, seen, eye, params, why=unconfirmed)
         if not found:

@@ -686,3 +686,70 @@ def test_trials_that_disagree_refuse(monkeypatch):
     joints, fs, info = refine_mod._trials([], clouds, None, 3, 5.0, True, {}, 0)
     assert info.refined and len(info.trials) == 3
     assert joints[0].axis @ _unit(axes[0]) == pytest.approx(1.0)  # the medoid
+
+
+# ----------------------------------------------------------------------------------------------
+# the joint optimisation's point-to-plane directions
+
+
+def test_symmetric_normals_sum_agreeing_normals_whatever_their_sign():
+    from artimodel.kinematics.refine import SYM_AGREE_DEG, _symmetric_normals
+
+    ref = np.array([[0.0, 0.0, 1.0]] * 3)
+    t = math.radians(20.0)
+    far = math.radians(SYM_AGREE_DEG + 10.0)
+    frame = np.array(
+        [
+            [math.sin(t), 0.0, math.cos(t)],
+            [-math.sin(t), 0.0, -math.cos(t)],
+            [math.sin(far), 0.0, math.cos(far)],
+        ]
+    )
+    out = _symmetric_normals(ref, frame)
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0)
+    half = [math.sin(t / 2), 0.0, math.cos(t / 2)]
+    np.testing.assert_allclose(out[0], half, atol=1e-12)  # the bisector
+    np.testing.assert_allclose(out[1], half, atol=1e-12)  # PCA normals have no sign
+    np.testing.assert_allclose(out[2], ref[2])  # one of them straddles two faces: the reference's
+
+
+def test_optimise_with_reference_normals_tilted_along_one_edge():
+    """The reference frame's normals along the door's top edge tilted by 10 degrees towards the
+    axis (the CabinetTall_46236 door against the cabinet's top plate in the reference frame:
+    PCA neighbourhoods that reach into the adjoining face): along them alone the optimised axis
+    came out 0.30 to 0.92 degrees off (seeds 0-3, median 0.55; 0.09 to 0.13 with the true
+    normals), with the frames' normals summed in (``_symmetric_normals``) 0.06 to 0.48 (median
+    0.25)."""
+    from scipy.spatial import cKDTree
+
+    from artimodel.geometry import voxel_downsample
+    from artimodel.kinematics.refine import _Frame, _normals, _optimise
+
+    errs = []
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        axis = _unit([0.05, 0.08, 1.0])
+        origin = np.array([0.9, -0.5, 0.2])
+        u = _unit(np.cross(axis, [1.0, 0.0, 0.0]))
+        states = np.linspace(0.0, 1.1, 10) ** 1.3
+        voxel = 0.01
+        frames = []
+        for s in states:
+            door = _plate(rng, 1500, origin + 0.01 * u, u, axis, 0.4, 0.3)
+            door = rotate_about_line(door, axis, origin, s) + rng.normal(0, 0.002, door.shape)
+            p, _ = voxel_downsample(door, voxel)
+            frames.append(_Frame(p, _normals(p), cKDTree(p)))
+        src = frames[0].pts
+        w = _unit(np.cross(u, axis))
+        nrm = np.tile(w, (len(src), 1))
+        h = (src - origin) @ axis
+        nrm[h > h.max() - 0.05] += math.radians(10.0) * axis
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+        a0 = _unit(axis + np.array([0.03, -0.02, 0.0]))
+        s0 = states + rng.normal(0, 0.01, len(states))
+        radii = [4 * voxel, 3 * voxel, 2 * voxel, 1.5 * voxel, 1.5 * voxel]
+        a = _optimise(
+            JointType.REVOLUTE, a0, origin + 0.01 * w, s0, src, frames, 0, voxel, radii, nrm
+        )[0]
+        errs.append(math.degrees(axis_angle_error(a, axis)))
+    assert np.median(errs) < 0.4 and max(errs) < 0.7, np.round(errs, 2)

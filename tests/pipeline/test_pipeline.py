@@ -129,10 +129,11 @@ def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces(
     car_door_recording, monkeypatch, unconfirmed
 ):
     """When the node traces put a chain and its refinement on the clouds re-decides a joint type
-    (Microwave_7236 seed 2, whose two-node skeleton gave two joints 60 deg off) or leaves a joint
-    that does not move (the noise-free cabinet door: a child sweeping 0.7 deg), or the random
+    (Microwave_7236 seed 2, whose two-node skeleton gave two joints 60 deg off), or the random
     subsamples refining a single trace joint disagree (the tap), the clouds do not confirm the
     traces: one moving part is sought on the clouds alone, and the vision-only count follows it.
+    A refined chain's joint that does not move (the noise-free cabinet door: a child sweeping
+    0.7 deg) is dropped.
     Here the traces' analysis is made to return the car door's joint plus a child 30 deg off,
     and the chain refinement to report the type change or the still child; or the single joint's
     refinement to report trials that disagree."""
@@ -160,8 +161,10 @@ def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces(
             return real_refine(joints, clouds, states, **kwargs)
         if unconfirmed == "type changed":  # the coarse joints come back
             return joints, states, RefineInfo(reason="types changed (test)", type_changed=True)
+        root, root_states, _ = real_refine(joints[:1], clouds, states[:, :1], **kwargs)
         still = dataclasses.replace(joints[1], lower=0.0, upper=math.radians(0.7))
-        return [joints[0], still], states, RefineInfo(refined=True)
+        both = np.column_stack([root_states, states[:, 1]])
+        return [*root, still], both, RefineInfo(refined=True)
 
     if unconfirmed != "trials disagree":
         monkeypatch.setattr(kin, "analyse_traces", chain)
@@ -172,11 +175,11 @@ def test_one_joint_from_the_clouds_when_they_do_not_confirm_the_traces(
     _assert_one_vision_hinge(report, car_door_recording)
     assert report.trace_analysis.frame_states.shape[1] == 1
     why = {
-        "type changed": "re-decided a type",
-        "child still": "['child'] that do not move",
-        "trials disagree": "do not confirm the node traces' joint (trials disagree (test))",
+        "type changed": ("re-decided a type", "show one moving part"),
+        "child still": ("['child'] that do not move", "dropped, vision-only joint count 1"),
+        "trials disagree": ("do not confirm the node traces' joint (", "show one moving part"),
     }[unconfirmed]
-    assert any(why in n and "show one moving part" in n for n in report.notes), report.notes
+    assert any(why[0] in n and why[1] in n for n in report.notes), report.notes
 
 
 def test_a_trace_joint_the_clouds_refuse_is_dropped(car_door_recording, monkeypatch):

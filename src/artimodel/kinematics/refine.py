@@ -36,14 +36,16 @@ uses that in three stages:
    ``scipy.optimize.least_squares`` gave the same optimum but spent 90 % of its time in an SVD
    of the tall Jacobian) on the point-to-plane distances of the moved reference points to each
    frame's cloud, along the reference points' normals (PCA of ``SRC_NORMAL_K`` raw points)
-   moved with them; correspondences are re-found (``scipy.spatial.cKDTree``) and trimmed at a
-   shrinking radius in an ICP loop, then at the last radius until the axis settles
-   (``OPT_EXTRA_ROUNDS``). Between rounds every frame's state is searched again on a
-   1-D grid within a window of its current value, frame after frame in time order (a frame that
-   shows little of the link, a door seen edge-on, is followed from its neighbours and does not
-   fall into an alias). The moving points are then re-chosen with the refined motion (a point
-   is moving when the motion explains the other frames better than staying put, by half a
-   voxel) and the optimisation is run once more.
+   moved with them, summed with the frame's normals where the two agree (symmetric
+   point-to-plane, ``SYM_AGREE_DEG``: the CabinetTall_46236 door's axis 0.98 (3.0) -> 0.5
+   (1.2) degrees median (max) over 9 runs); correspondences are re-found
+   (``scipy.spatial.cKDTree``) and trimmed at a shrinking radius in an ICP loop, then at the
+   last radius until the axis settles (``OPT_EXTRA_ROUNDS``). Between rounds every frame's
+   state is searched again on a 1-D grid within a window of its current value, frame after
+   frame in time order (a frame that shows little of the link, a door seen edge-on, is
+   followed from its neighbours and does not fall into an alias). The moving points are then
+   re-chosen with the refined motion (a point is moving when the motion explains the other
+   frames better than staying put, by half a voxel) and the optimisation is run once more.
 
 **The joint from the clouds alone** (a placeholder coarse joint, as ``joints=[]``; the standard
 evaluation's cached clouds, seeds 0-2 x random states 0-2, 9 runs per object; median (max) axis
@@ -75,6 +77,16 @@ placeholder coarse joint; ground-truth link labels used to diagnose only):
   them. Free-space evidence (the frame sees something behind a point's place) marks moving points
   without a single false one, but a door that reveals the floor or the wall (not in the object
   cloud) shows none: recall 0 on the simulated doors.
+- *Door still 1.2 to 3 degrees off* (seeds 0 and 2, 4 of 9 runs above 1 degree): the reference
+  normals (``SYM_AGREE_DEG``; 0.06 to 1.2 degrees with the symmetric normals). What remains: the
+  retracked moving points still hold parts of the cabinet's lower part (201 of 600 in seed 0,
+  random state 2; 27 of 564 after stage 3's re-choice, 0.4 to 0.6 m below the door near the
+  hinge line): the segmentation drops it in the frames that differ most (150 to 280 mm from
+  every frame point) and the motion moves it 5 to 20 mm nearer some other point, more than half
+  a voxel. Capping both distances at 3 voxels (no evidence where neither place is seen) takes
+  them out, but also the cabinet door's points where a frame shows its other face (20 mm, 2.6
+  voxels, behind: the joint 13.5 degrees off on one run) and the CabinetTall drawer's (2 of 9
+  runs revolute): not used.
 - *Door tracked astray* (the Microwave's door seen edge-on from frame 11 of 20 on registered onto
   the oven's inside; 20 to 73 degrees off on some random states before): the joint from only the
   frames whose rotations agree, chosen by how well it explains the frames.
@@ -201,10 +213,34 @@ from ..validation import check_points
 __all__ = ["RefineInfo", "refine_joints_from_clouds"]
 
 #: Raw reference-cloud neighbours of each moving reference point whose PCA gives its normal. The
-#: residuals are point-to-plane along the moved reference normals: normals of the downsampled
-#: frames (10 neighbours) carry the Kinect depth terraces (disparity steps of 15 mm at 2.3 m) and
-#: biased the axis by 0.5 to 0.9 degrees on the simulated doors (0.2 to 0.5 with these).
+#: residuals are point-to-plane along the moved reference normals and the frames' normals
+#: together (``SYM_AGREE_DEG``): normals of the downsampled frames (10 neighbours) alone carry the
+#: Kinect depth terraces (disparity steps of 15 mm at 2.3 m) and biased the axis by 0.5 to 0.9
+#: degrees on the simulated doors (0.2 to 0.5 with these).
 SRC_NORMAL_K = 30
+
+#: The joint optimisation measures each residual along the unit sum of the moved reference normal
+#: and the frame's normal at the correspondence (symmetric point-to-plane,
+#: :func:`_symmetric_normals`) where the two lie within this many degrees of each other; the
+#: reference's alone elsewhere. Each normal carries its own cloud's errors, and errors that
+#: differ over the link bias the axis (a uniform tilt does not): on the CabinetTall_46236 door
+#: (a 0.18 x 0.3 m face seen at 50 degrees of incidence) the reference normals lie 7 degrees
+#: (rms) off the door's plane, 10 degrees along its top edge, which the cabinet's top plate
+#: adjoins in the reference frame (the closed door); the frames' normals 13 degrees, other
+#: errors in other frames. Started from the true joint, the optimum along the reference normals
+#: lay 0.65 to 1.2 degrees off (4 runs; 0.2 along the door plane's normal), the refined axis 0.06
+#: to 3.0 degrees (9 runs: seeds 0-2, random states 0-2); with the sum, 0.06 to 1.2 (the test
+#: with normals tilted along one edge: 0.30-0.92 -> 0.06-0.48). Where they disagree by more,
+#: one straddles two faces (a narrow strip, a 3 cm beam: the frames' 10 downsampled neighbours
+#: span 2 voxels); the sum everywhere moved the synthetic phone arm's distal axis point by 3 to
+#: 7 mm (the test's seeds 1 and 5: 0.4 / 2.7 -> 7.5 / 5.2 mm; 3.1 / 0.9 mm with this limit).
+#: Revolute joints only: a slide's direction is seen only through the few faces not parallel to
+#: it (the CabinetTall_46236 drawer's 4 cm front strip), and the sum took that drawer's seed 0
+#: from 0.3-0.5 to 1.7-1.8 degrees (random states 0-2). The plates' weakly observed axis
+#: position (module docstring) moves with it, 9 runs each, median (max) mm: cabinet door 7.6
+#: (21.5) -> 11.6 (33.3), car door 1.0 (7.2) -> 3.6 (5.3), dishwasher 3.8 (7.3) -> 1.8 (2.6),
+#: Microwave_7236 8.0 (46.9) -> 7.6 (31.5); the axes' medians within 0.08 degrees.
+SYM_AGREE_DEG = 60.0
 
 #: A frame moves the links of a chain rigidly with the reference frame when the tracked moving
 #: points find a frame point within 1.5 voxels at least this share as often as in the frames
@@ -554,6 +590,20 @@ def _as_seen(
     return m, nk, keep, flip
 
 
+def _symmetric_normals(n_src: NDArray, n_frame: NDArray) -> NDArray:
+    """The point-to-plane directions of the joint optimisation, shape (n, 3): the unit sum of
+    the moved reference normals ``n_src`` and the frame's normals at the correspondences
+    ``n_frame`` (turned to the reference's side: PCA normals have no sign), the symmetric
+    objective of Rusinkiewicz (2019, "A symmetric objective function for ICP"); the reference's
+    alone where the two lie more than ``SYM_AGREE_DEG`` apart (one of them straddles two faces:
+    an edge, a narrow strip)."""
+    dot = np.einsum("ij,ij->i", n_src, n_frame)
+    m = n_src + np.where(dot < 0.0, -1.0, 1.0)[:, None] * n_frame
+    m /= np.linalg.norm(m, axis=1, keepdims=True)  # two unit vectors within 90 deg: >= sqrt(2)
+    agree = np.abs(dot) >= math.cos(math.radians(SYM_AGREE_DEG))
+    return np.where(agree[:, None], m, n_src)
+
+
 def _orient(nrm: NDArray, pts: NDArray, eye: NDArray | None) -> NDArray:
     """Normals turned towards ``eye`` (unchanged without one)."""
     if eye is None:
@@ -829,10 +879,10 @@ def _optimise(
                 fl_all = flip.astype(np.float64) if flip is not None else np.zeros(len(p))
                 if src_nrm is None:  # the frame's normals
                     nt = frames[k].nrm[j[ok]]
-                else:  # the reference's, moved with the link (fixed during the step)
+                else:  # the reference's, moved with the link (and the frame's: a turn)
                     if nk is None:
                         nk = src_nrm @ _rodrigues(a, s[k] - s[ref]).T if rev else src_nrm
-                    nt = nk[ok]
+                    nt = _symmetric_normals(nk[ok], frames[k].nrm[j[ok]]) if rev else nk[ok]
                 ii, q, fl = kidx[ok], frames[k].pts[j[ok]], fl_all[ok]
                 pairs.append((k, ii, q, nt, fl))
         inl = n_in / max(n_all, 1)
