@@ -151,13 +151,16 @@ class BuildReport:
     vision_joint_count : int or None
         Joint count from vision alone, before the demonstrations are consulted: the skeleton
         node traces' (``kinematics.analyse_traces``, eq. 3; ``trace_analysis.count`` keeps it),
-        unless the refinement on the object clouds finds one rigidly moving part where the
-        traces put a chain (``RefineInfo.chain_failed``), or the clouds alone show a moving part
-        where the traces show none (notes say so); None without either.
+        unless the object clouds overrule them (``_refine_trace_joints``: one rigidly moving
+        part where the traces put a chain, a chain joint that does not move), or the clouds
+        alone show a moving part where the traces show none (notes say so); None without
+        either.
     trace_joints : list of Joint
         The vision-only joints: fitted to the skeleton node traces and refined on the object
-        clouds, or, when the traces show no moving link, found on the object clouds alone
-        (``refine_joints_from_clouds`` without a coarse joint; a note says so).
+        clouds, or, when the traces show no moving link or the clouds do not confirm the
+        traces' joints, found on the object clouds alone (``refine_joints_from_clouds``
+        without a coarse joint); empty when the clouds refuse a single trace joint and show no
+        moving part of their own (notes say so).
     demo_fit : artimodel.kinematics.JointFit or None
         Joint fitted to the demonstrations' end-effector trajectories.
     demo_path_score : float
@@ -336,17 +339,21 @@ def _joint_from_clouds(
     return joints, states
 
 
-def _still_joints(
-    joints: list[Joint], min_sweep_deg: float = 10.0, min_travel_m: float = 0.005
-) -> list[int]:
-    """Indices of the joints whose range shows no motion: a revolute joint sweeping less than
-    ``min_sweep_deg`` (below it the refinement types no revolute joint) or a slide travelling
-    less than ``min_travel_m`` (``fit_joint``'s rigid threshold)."""
+#: A refined chain joint does not move when a revolute one sweeps less than this (below it the
+#: refinement types no revolute joint) ...
+STILL_SWEEP_DEG = 10.0
+#: ... or a slide travels less than this (``fit_joint``'s rigid threshold).
+STILL_TRAVEL_M = 0.005
+
+
+def _still_joints(joints: list[Joint]) -> list[int]:
+    """Indices of the joints whose range shows no motion (``STILL_SWEEP_DEG``,
+    ``STILL_TRAVEL_M``)."""
     out = []
     for i, j in enumerate(joints):
         span = float(j.upper - j.lower)
-        if (j.type is JointType.REVOLUTE and math.degrees(span) < min_sweep_deg) or (
-            j.type is JointType.PRISMATIC and span < min_travel_m
+        if (j.type is JointType.REVOLUTE and math.degrees(span) < STILL_SWEEP_DEG) or (
+            j.type is JointType.PRISMATIC and span < STILL_TRAVEL_M
         ):
             out.append(i)
     return out
@@ -379,8 +386,8 @@ def _refine_trace_joints(
 
     A single joint is refined on ``CLOUD_TRIALS`` random subsamples that must agree; measured on
     the standard evaluation's recordings, the joints they refused were 26 to 82 deg off (tap,
-    Faucet_148: the hand hides the lever), those they kept 0.01 to 0.55 deg off with the trials
-    within 1.1 deg of each other. A chain is refined once. The clouds overrule the traces where
+    Faucet_148: the hand hides the lever), those they kept 0.01 to 0.39 deg off with the trials
+    within 0.5 deg of each other. A chain is refined once. The clouds overrule the traces where
     they do not confirm them: when the trials of a single joint disagree or the chain
     refinement re-decides a joint type, one moving part is sought on the clouds alone; when none
     is consistent, a single joint is dropped (no vision-only joint) and a chain kept as the
@@ -419,7 +426,8 @@ def _refine_trace_joints(
         refined, refined_states = _without_joints(refined, refined_states, still)
         rep.notes.append(
             f"the chain refinement leaves joint(s) {names} that do not move (a revolute joint "
-            f"under 10 deg, a slide under 5 mm): dropped, vision-only joint count {len(refined)}"
+            f"under {STILL_SWEEP_DEG:g} deg, a slide under {1e3 * STILL_TRAVEL_M:g} mm): "
+            f"dropped, vision-only joint count {len(refined)}"
         )
     if unconfirmed:
         found, found_states = _joint_from_clouds(rep, seen, eye, params, why=unconfirmed)

@@ -121,6 +121,8 @@ def test_ransac_plane_numba_equals_numpy(monkeypatch, weighted):
 
 @needs_numba
 def test_jacobi_eigen_matches_lapack():
+    from artimodel.vision._numba_shared import _sorted_eig3
+
     rng = np.random.default_rng(5)
     lam, vec, V = np.empty(3), np.empty((3, 3)), np.empty((3, 3))
     for scales in ([1, 0.5, 0.01], [1, 1, 1e-3], [1, 1e-3, 1e-3], [1, 1, 1]):
@@ -128,7 +130,7 @@ def test_jacobi_eigen_matches_lapack():
             X = rng.normal(size=(12, 3)) * scales
             M = X.T @ X
             w_ref, v_ref = np.linalg.eigh(M)
-            kern._sorted_eig3(M.copy(), V, lam, vec)
+            _sorted_eig3(M.copy(), V, lam, vec)
             np.testing.assert_allclose(lam, w_ref, rtol=1e-12, atol=1e-14 * w_ref[-1])
             np.testing.assert_allclose(vec.T @ vec, np.eye(3), atol=1e-12)
             np.testing.assert_allclose(M @ vec, vec * lam, atol=1e-12 * w_ref[-1])

@@ -965,6 +965,25 @@ def _optimise(
 # ----------------------------------------------------------------------------------------------
 
 
+#: Tracking a frame, a start other than the constant-velocity prediction wins only when its
+#: trimmed cost is below this fraction of the prediction's (continuity: the prediction wins
+#: unless clearly worse).
+PREDICTION_MARGIN = 0.8
+
+
+def _outward(usable: list[int], ref: int, small: set[int]):
+    """The frames to track one after the other: the ``usable`` ones not in ``small``, in time
+    order outward from ``ref`` on each side, each with ``hist``, the frames tracked before it on
+    its side (``ref`` first; the frame is appended once the caller has tracked it)."""
+    pos = usable.index(ref)
+    for order in (usable[pos + 1 :], usable[:pos][::-1]):
+        hist = [ref]
+        for k in order:
+            if k not in small:
+                yield k, hist
+                hist.append(k)
+
+
 def _track(
     poses: NDArray,
     src: NDArray,
@@ -981,46 +1000,40 @@ def _track(
     rigid ICP, frame after frame in time order outward from ``ref`` with a constant-velocity
     prediction (and a pose on the provisional screw axis as a further start). Fills ``poses``
     (shape (n_frames, 4, 4)) in place; ``poses[ref]`` must be the identity."""
-    pos = usable.index(ref)
-    for order in (usable[pos + 1 :], usable[:pos][::-1]):
-        hist: list[int] = [ref]
-        for k in order:
-            if k in small:
-                continue
-            prev = poses[hist[-1]]
-            if len(hist) >= 2:  # constant velocity per frame index
-                prev2 = poses[hist[-2]]
-                step = prev @ np.linalg.inv(prev2)
-                n_step = abs(k - hist[-1]) / max(abs(hist[-1] - hist[-2]), 1)
-                rv = Rotation.from_matrix(step[:3, :3]).as_rotvec() * n_step
-                dT = np.eye(4)
-                dT[:3, :3] = Rotation.from_rotvec(rv).as_matrix()
-                dT[:3, 3] = step[:3, 3] * n_step
-                T0 = dT @ prev
-            else:
-                T0 = prev
-            screw = _screw(poses, hist, ref, src, min_sweep_deg) if len(hist) >= 3 else None
-            inits = [T0, prev]
-            if screw is not None:
-                inits.append(_best_along_screw(screw, src, targets[k].tree, T0, voxel, tau))
-            best = None
-            for i_init, init in enumerate(inits):
-                T, _frac = _icp(
-                    src,
-                    targets[k].pts,
-                    targets[k].nrm,
-                    targets[k].tree,
-                    init,
-                    radii_track,
-                    huber=voxel,
-                )
-                cost = _trim_cost(_apply(T, src), targets[k].tree, tau)
-                if i_init > 0:
-                    cost = cost / 0.8  # continuity: the prediction wins unless clearly worse
-                if best is None or cost < best[1]:
-                    best = (T, cost)
-            poses[k] = best[0]
-            hist.append(k)
+    for k, hist in _outward(usable, ref, small):
+        prev = poses[hist[-1]]
+        if len(hist) >= 2:  # constant velocity per frame index
+            prev2 = poses[hist[-2]]
+            step = prev @ np.linalg.inv(prev2)
+            n_step = abs(k - hist[-1]) / max(abs(hist[-1] - hist[-2]), 1)
+            rv = Rotation.from_matrix(step[:3, :3]).as_rotvec() * n_step
+            dT = np.eye(4)
+            dT[:3, :3] = Rotation.from_rotvec(rv).as_matrix()
+            dT[:3, 3] = step[:3, 3] * n_step
+            T0 = dT @ prev
+        else:
+            T0 = prev
+        screw = _screw(poses, hist, ref, src, min_sweep_deg) if len(hist) >= 3 else None
+        inits = [T0, prev]
+        if screw is not None:
+            inits.append(_best_along_screw(screw, src, targets[k].tree, T0, voxel, tau))
+        best = None
+        for i_init, init in enumerate(inits):
+            T, _frac = _icp(
+                src,
+                targets[k].pts,
+                targets[k].nrm,
+                targets[k].tree,
+                init,
+                radii_track,
+                huber=voxel,
+            )
+            cost = _trim_cost(_apply(T, src), targets[k].tree, tau)
+            if i_init > 0:
+                cost = cost / PREDICTION_MARGIN
+            if best is None or cost < best[1]:
+                best = (T, cost)
+        poses[k] = best[0]
 
 
 def _icp_translation(
@@ -1062,26 +1075,22 @@ def _track_translation(
     """Stage 2 for a link that slides: as :func:`_track`, with translations only (from the
     constant-velocity prediction and from the previous frame's; the lower symmetric trimmed
     cost wins, the prediction unless clearly worse). Fills ``poses`` in place."""
-    pos = usable.index(ref)
-    for order in (usable[pos + 1 :], usable[:pos][::-1]):
-        hist: list[int] = [ref]
-        for k in order:
-            if k in small:
-                continue
-            prev = poses[hist[-1]][:3, 3]
-            inits = [prev]
-            if len(hist) >= 2:
-                n_step = abs(k - hist[-1]) / max(abs(hist[-1] - hist[-2]), 1)
-                inits.insert(0, prev + (prev - poses[hist[-2]][:3, 3]) * n_step)
-            best = None
-            for i_init, t0 in enumerate(inits):
-                t = _icp_translation(src, targets[k], t0, radii_track, huber=voxel)
-                cost = _trim_cost(src + t, targets[k].tree, tau) / (1.0 if i_init == 0 else 0.8)
-                if best is None or cost < best[1]:
-                    best = (t, cost)
-            poses[k] = np.eye(4)
-            poses[k][:3, 3] = best[0]
-            hist.append(k)
+    for k, hist in _outward(usable, ref, small):
+        prev = poses[hist[-1]][:3, 3]
+        inits = [prev]
+        if len(hist) >= 2:
+            n_step = abs(k - hist[-1]) / max(abs(hist[-1] - hist[-2]), 1)
+            inits.insert(0, prev + (prev - poses[hist[-2]][:3, 3]) * n_step)
+        best = None
+        for i_init, t0 in enumerate(inits):
+            t = _icp_translation(src, targets[k], t0, radii_track, huber=voxel)
+            cost = _trim_cost(src + t, targets[k].tree, tau)
+            if i_init > 0:
+                cost = cost / PREDICTION_MARGIN
+            if best is None or cost < best[1]:
+                best = (t, cost)
+        poses[k] = np.eye(4)
+        poses[k][:3, 3] = best[0]
 
 
 def _static_points(ref_all: NDArray, pool: NDArray, moving: NDArray) -> NDArray:

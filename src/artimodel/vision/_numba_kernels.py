@@ -37,11 +37,12 @@ from numba import njit
 
 from ._numba_shared import (
     _argsort_stable,
+    _eig_sym3,
     _keep_nearest,
     _scatter3,
     _search_left,
     _sorted_copy,
-    _sorted_eig3,
+    _widest_axis,
 )
 
 __all__ = [
@@ -1121,14 +1122,7 @@ def knn_normals(points, k):
     vec = np.empty((3, 3))
     # a sweep along the coordinate of largest range: from each point outwards in that order
     # until the gap along it alone exceeds the k-th distance so far
-    ax = 0
-    rng_best = -1.0
-    for a in range(3):
-        lo_a = points[:, a].min()
-        hi_a = points[:, a].max()
-        if hi_a - lo_a > rng_best:
-            rng_best = hi_a - lo_a
-            ax = a
+    ax = _widest_axis(points, np.arange(n), n)
     b1 = (ax + 1) % 3
     b2 = (ax + 2) % 3
     order = _argsort_stable(points[:, ax].copy())
@@ -1158,10 +1152,7 @@ def knn_normals(points, k):
                 continue
             m = _keep_nearest(best_d, best_j, m, k, dd, j)
         _mx, _my, _mz, a00, a01, a02, a11, a12, a22 = _scatter3(points, best_j, m)
-        A[0, 0], A[0, 1], A[0, 2] = a00, a01, a02
-        A[1, 0], A[1, 1], A[1, 2] = a01, a11, a12
-        A[2, 0], A[2, 1], A[2, 2] = a02, a12, a22
-        _sorted_eig3(A, V, lam, vec)
+        _eig_sym3(a00, a01, a02, a11, a12, a22, 1.0, A, V, lam, vec)
         out[i, 0], out[i, 1], out[i, 2] = vec[0, 0], vec[1, 0], vec[2, 0]
     return out
 
@@ -1190,10 +1181,7 @@ def multiscale_step(sub, near_d, near_i, rho, k):
         if c < 6:
             continue
         _mx, _my, _mz, a00, a01, a02, a11, a12, a22 = _scatter3(sub, near_i[i], c)
-        A[0, 0], A[0, 1], A[0, 2] = a00 / c, a01 / c, a02 / c
-        A[1, 0], A[1, 1], A[1, 2] = a01 / c, a11 / c, a12 / c
-        A[2, 0], A[2, 1], A[2, 2] = a02 / c, a12 / c, a22 / c
-        _sorted_eig3(A, V, lam, vec)
+        _eig_sym3(a00, a01, a02, a11, a12, a22, c, A, V, lam, vec)
         vals[n_ok] = np.sqrt(3.0 * max(lam[1], 0.0))
         n_ok += 1
     med = 0.0
@@ -1266,10 +1254,7 @@ def smooth_tensor(counts, cols, dist, directions, sigma, radius):
             a22 += w * v2 * v2
         start += counts[i]
         ws = max(ws, 1e-12)
-        A[0, 0], A[0, 1], A[0, 2] = a00 / ws, a01 / ws, a02 / ws
-        A[1, 0], A[1, 1], A[1, 2] = a01 / ws, a11 / ws, a12 / ws
-        A[2, 0], A[2, 1], A[2, 2] = a02 / ws, a12 / ws, a22 / ws
-        _sorted_eig3(A, V, lam, vec)
+        _eig_sym3(a00, a01, a02, a11, a12, a22, ws, A, V, lam, vec)
         out[i, 0], out[i, 1], out[i, 2] = vec[0, 2], vec[1, 2], vec[2, 2]
         coh[i] = min(max(lam[2] - lam[1], 0.0), 1.0)
     return out, coh

@@ -24,11 +24,12 @@ from numba import njit
 
 from ._numba_shared import (
     _argsort_stable,
+    _eig_sym3,
     _keep_nearest,
     _scatter3,
     _search_left,
     _sorted_copy,
-    _sorted_eig3,
+    _widest_axis,
 )
 
 __all__ = [
@@ -498,18 +499,7 @@ def object_plane(sub, kept, cand, ax_tol, lat_tol, rays_w, model_error_m, radius
     score are taken from d2)."""
     nk = kept.shape[0]
     m = cand.shape[0]
-    ax = 0
-    best_rng = -1.0
-    for a in range(3):
-        lo = np.inf
-        hi = -np.inf
-        for u in range(nk):
-            v = sub[kept[u], a]
-            lo = min(lo, v)
-            hi = max(hi, v)
-        if hi - lo > best_rng:
-            best_rng = hi - lo
-            ax = a
+    ax = _widest_axis(sub, kept, nk)
     key = np.empty(nk)
     for u in range(nk):
         key[u] = sub[kept[u], ax]
@@ -531,17 +521,8 @@ def object_plane(sub, kept, cand, ax_tol, lat_tol, rays_w, model_error_m, radius
         i = cand[t]
         px, py, pz = sub[i, 0], sub[i, 1], sub[i, 2]
         x = sub[i, ax]
-        # the first kept point at or after x along the sweep axis
-        lo_i = 0
-        hi_i = nk
-        while lo_i < hi_i:
-            mid = (lo_i + hi_i) // 2
-            if xs[mid] < x:
-                lo_i = mid + 1
-            else:
-                hi_i = mid
-        left = lo_i - 1
-        right = lo_i
+        right = _search_left(xs, x)  # the first kept point at or after x along the sweep axis
+        left = right - 1
         cnt = 0
         while left >= 0 or right < nk:
             if right < nk and (left < 0 or xs[right] - x <= x - xs[left]):
@@ -565,10 +546,7 @@ def object_plane(sub, kept, cand, ax_tol, lat_tol, rays_w, model_error_m, radius
         if cnt < min_nb:
             continue
         mx, my, mz, a00, a01, a02, a11, a12, a22 = _scatter3(sub, bj, cnt)
-        A[0, 0], A[0, 1], A[0, 2] = a00 / cnt, a01 / cnt, a02 / cnt
-        A[1, 0], A[1, 1], A[1, 2] = a01 / cnt, a11 / cnt, a12 / cnt
-        A[2, 0], A[2, 1], A[2, 2] = a02 / cnt, a12 / cnt, a22 / cnt
-        _sorted_eig3(A, V, lam, vec)
+        _eig_sym3(a00, a01, a02, a11, a12, a22, cnt, A, V, lam, vec)
         d0, d1, d2 = lam[0], lam[1], lam[2]
         if not d1 >= d2 / 16.0:  # a line of points: the plane is free to turn
             continue

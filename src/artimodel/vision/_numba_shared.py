@@ -150,6 +150,35 @@ def _sorted_eig3(A, V, lam, vec):
 
 
 @njit(cache=True)
+def _eig_sym3(a00, a01, a02, a11, a12, a22, s, A, V, lam, vec):
+    """:func:`_sorted_eig3` of the symmetric matrix of the upper entries ``a..`` divided by
+    ``s`` (a scatter and its count or weight; 1.0 for none), written into ``A`` first."""
+    A[0, 0], A[0, 1], A[0, 2] = a00 / s, a01 / s, a02 / s
+    A[1, 0], A[1, 1], A[1, 2] = a01 / s, a11 / s, a12 / s
+    A[2, 0], A[2, 1], A[2, 2] = a02 / s, a12 / s, a22 / s
+    _sorted_eig3(A, V, lam, vec)
+
+
+@njit(cache=True)
+def _widest_axis(pts, idx, m):
+    """The coordinate (0, 1, 2) along which the points ``pts[idx[:m]]`` spread furthest (the
+    first on a tie): the sweep axis of the brute-force neighbour searches."""
+    ax = 0
+    best = -1.0
+    for a in range(3):
+        lo = np.inf
+        hi = -np.inf
+        for u in range(m):
+            v = pts[idx[u], a]
+            lo = min(lo, v)
+            hi = max(hi, v)
+        if hi - lo > best:
+            best = hi - lo
+            ax = a
+    return ax
+
+
+@njit(cache=True)
 def _scatter3(pts, idx, m):
     """Mean and scatter matrix (sums of the centred products, not divided) of the points
     ``pts[idx[:m]]`` (pts (n, 3)): ``(mx, my, mz, a00, a01, a02, a11, a12, a22)``; the mean of
