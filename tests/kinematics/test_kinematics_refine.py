@@ -358,7 +358,7 @@ def test_chain_refinement_that_changes_a_joint_type_keeps_the_coarse_joints():
     assert joints[0] is c1 and joints[1] is c2 and np.array_equal(fs, coarse_states)
 
 
-def _thick_door_frames(seed=0, n_frames=14, noise=0.0015, thick=0.03):
+def _thick_door_frames(seed=0, n_frames=14, noise=0.0015, thick=0.03, states_deg=None):
     """A 0.5 x 0.7 m door box ``thick`` deep, hinged at one vertical edge on its mid-plane, that
     opens by 100 degrees past the camera's line of sight: each frame holds the points of the faces
     that turn towards the camera (a convex box hides nothing else), so the first frames show the
@@ -378,7 +378,7 @@ def _thick_door_frames(seed=0, n_frames=14, noise=0.0015, thick=0.03):
         (np.array([w, 0.0, h / 2]), ex, ey, ez, thick, h),
         (np.array([w / 2, 0.0, h]), ez, ex, ey, w, thick),
     ]
-    states = np.radians(np.linspace(0.0, 100.0, n_frames))
+    states = np.radians(np.linspace(0.0, 100.0, n_frames) if states_deg is None else states_deg)
     clouds = []
     for s in states:
         R = rotation_about_axis(axis, s)
@@ -753,3 +753,68 @@ def test_optimise_with_reference_normals_tilted_along_one_edge():
         )[0]
         errs.append(math.degrees(axis_angle_error(a, axis)))
     assert np.median(errs) < 0.4 and max(errs) < 0.7, np.round(errs, 2)
+
+
+def test_thick_door_whose_back_face_shows_at_grazing_incidence():
+    """The cabinet door's case: the door opens to 82.5 degrees only, so past the camera's line of
+    sight (61 degrees) its back face, 20 mm behind the front face, shows at cosines of 0.15 to
+    0.38 to the camera (at 7 of 17 frames, as the simulated cabinet door's opening slows down).
+    With ``FLIP_MARGIN`` 0.34 fewer than a quarter of any frame's points had turned away that far:
+    no frame was taken to see the other face, the front face was registered onto the back face
+    and the hinge came out 12 to 14 mm off, the thickness 0 (seeds 0-2; 0.1 to 0.2 mm, 19.7 to
+    20.2 mm now)."""
+    states_deg = np.r_[np.linspace(0.0, 60.0, 10), np.linspace(67.0, 82.5, 7)]
+    clouds, states, truth, eye = _thick_door_frames(seed=0, thick=0.02, states_deg=states_deg)
+    (j,), fs, info = refine_joints_from_clouds([], clouds, view_point=eye, return_info=True)
+    assert info.refined, info.reason
+    assert math.degrees(axis_angle_error(j.axis, truth.axis)) < 0.3
+    assert line_to_line_distance(j.axis, j.origin, truth.axis, truth.origin) < 0.003
+    assert info.thickness_m == pytest.approx(0.02, abs=0.004)
+    sign = 1.0 if j.axis @ truth.axis > 0 else -1.0
+    st = np.degrees(np.abs(sign * (fs[:, 0] - fs[0, 0]) - (states - states[0])))
+    assert np.median(st) < 0.3
+
+
+def test_optimise_with_a_second_reference_frame():
+    """``_optimise(second=...)``: the moving points of an opened frame (front face, free edge)
+    moved to every other frame, the reference frame included, with the same joint; the second
+    frame's state is a parameter of both sets of residuals. From a start 15 mm off along the
+    closed door's normal, 1 degree tilted and with states 1 degree off, the joint and every
+    state (the reference's fixed) come back to the truth."""
+    from scipy.spatial import cKDTree
+
+    from artimodel.geometry import voxel_downsample
+    from artimodel.kinematics.refine import SRC_NORMAL_K, _Frame, _normals, _optimise, _orient
+
+    states_deg = np.linspace(0.0, 50.0, 8)
+    clouds, states, truth, eye = _thick_door_frames(seed=3, thick=0.02, states_deg=states_deg)
+    voxel = 0.008
+    frames = []
+    for c in clouds:
+        p, _ = voxel_downsample(c, voxel)
+        frames.append(_Frame(p, _normals(p), cKDTree(p)))
+    eyes = np.tile(eye, (len(clouds), 1))
+    rng = np.random.default_rng(0)
+
+    def points(k, n):
+        p = frames[k].pts[rng.choice(len(frames[k].pts), n, replace=False)]
+        near = np.linalg.norm(np.cross(p - truth.origin, truth.axis), axis=1) > 0.03  # no post
+        p = p[near]
+        return p, _orient(_normals(p, SRC_NORMAL_K, clouds[k]), p, eye)
+
+    src, nrm = points(0, 600)
+    r2 = len(clouds) - 1
+    second = (r2, *points(r2, 300))
+    e = rotation_about_axis([0.0, 1.0, 0.0], math.radians(1.0))
+    a0 = e @ truth.axis
+    o0 = truth.origin + np.array([-0.015, 0.0, 0.0])  # along the closed door's normal
+    s0 = states + math.radians(1.0) * np.r_[0.0, np.ones(len(states) - 1)]
+    radii = [4 * voxel, 3 * voxel, 2 * voxel, 1.5 * voxel, 1.5 * voxel]
+    a, o, s, rms, _inl, _t = _optimise(
+        JointType.REVOLUTE, a0, o0, s0, src, frames, 0, voxel, radii, nrm, eyes, 0.0, second
+    )
+    assert math.degrees(axis_angle_error(a, truth.axis)) < 0.2
+    assert line_to_line_distance(a, o, truth.axis, truth.origin) < 0.002
+    assert s[0] == s0[0]
+    assert np.max(np.abs(np.degrees(s - states))) < 0.3  # the second frame's state included
+    assert rms < 0.003

@@ -129,14 +129,42 @@ behind them, one thickness farther along the normal: the thickness is one more p
 the joint optimisation (started from a grid search that also re-searches those frames'
 states). Frames with fewer turned-away points (details that hide themselves) leave those points
 out. When no frame sees the other side, the view point is not used at all (leaving out what is
-seen edge-on measured no better on the car door). What remains weak: the thickness and the axis
-position trade off along the door's normal when the frames on each side of the line of sight
-span a small sweep (the cabinet door's back-face frames all rest near 80 degrees; dishwasher
-seeds 4 and 5 put the reference among the back-face frames at 43 to 76 degrees and the front
-ones at 0 to 15), and the Kinect noise then decides: cabinet door 3 to 13 mm, dishwasher seeds
-4-5 still 35 mm (0.1 to 3 mm on seeds 0-3). A point-to-point term (the door's outline), normal-
-space sampling of the reference points (handle, edges) and symmetric correspondences each fixed
-some seeds and broke others; they are not used.
+seen edge-on measured no better on the car door).
+
+*The other face at grazing incidence* (``FLIP_MARGIN``). The simulated cabinet door opens to
+80-82.5 degrees only, so its back face shows, 20 mm behind the front face, at cosines of 0.07 to
+0.38 to the camera (7 of its 20 frames); with the former margin of 0.34 fewer than a quarter of
+any noise-free frame's points turned away that far, no frame was taken to see the other face, and
+the front face registered onto the back face put the axis 25 to 44 mm off (the Kinect's frames
+happened to pass the test).
+
+*Axis position and thickness trade off* (``SECOND_REF_SHARE``). The reference frame of a door is
+its closed frame, which sees only faces parallel to the door; their point-to-plane distances see
+an axis shift d through the plane offsets (n(t) - n(0)) . d alone, and with the thickness free
+the back-face frames (near 80 degrees) say little about d. Along the direction that the
+front-face frames (0 to 52 degrees) leave free, near the closed door's normal, the optimum is a
+valley: cabinet door seed 1 (random state 0, states and thickness optimised at each axis point
+of a 10 mm grid), cost within 2 % of its minimum at axis points up to 22 mm from the hinge, with
+thicknesses of 3 to 29 mm, and the Kinect noise picks the point (with ``FLIP_MARGIN`` 0.15 alone,
+9 runs: thickness 3.7 to 22 mm, axis 1.8 to 22 mm off, median 6.0; with the thickness fixed at
+the true 20 mm, 0.1 to 9.3 mm, median 2.4). The second reference frame, opened part way, sees
+faces across the door (its free edge, the handle's sides), whose distances in the other frames
+see the axis's in-plane shift (R(t) - I) d. Both changes, 9 runs each (seeds 0-2 x random
+states 0-2, the joint from the clouds alone), median (max) axis degrees / position mm, before ->
+after::
+
+    cabinet_door       0.17 (0.4) / 11.6 (33.3)   ->  0.07 (0.1) / 2.1 (5.9)
+    dishwasher         0.36 (0.5) / 1.8 (2.6)     ->  0.26 (0.4) / 0.7 (1.5)
+    Microwave_7236     0.43 (1.5) / 7.6 (31.5)    ->  0.29 (0.6) / 1.9 (9.8)
+
+and the noise-free cabinet door 25 to 44 mm -> 0.2 to 1.1 mm (random states 0-2). Unchanged:
+the objects whose frames are not taken to see the other face (car door, CabinetTall_46236 door
+and drawer, drawer, Faucet_148, the phone arm's chains), but for one CabinetTall_46236 drawer run
+that came out revolute before and after (82 -> 77 degrees); the tap fails before and after (77
+degrees median, 2 of 9 runs moved). Not re-measured: the dishwasher's seeds 4-5 (the reference
+among the back-face frames; 35 mm before). Tried before and not used: a point-to-point term (the
+door's outline), normal-space sampling of the reference points (handle, edges) and symmetric
+correspondences each fixed some seeds and broke others.
 
 Whether a frame sees the link's other face is judged on the joint refined as one face (stage 3
 without the view point), not on the stage 2 states: a poorly tracked link (the
@@ -263,11 +291,19 @@ COARSE_STILL = 0.02
 VIS_MARGIN = 0.1
 
 
-#: ... and the camera sees the link's other face there when the cosine is below minus this
-#: (the sensor loses surfaces seen at more than 70 degrees of incidence; the simulator drops them
-#: from 70 to 82 degrees), in a frame where at least ``FLIP_SHARE`` of the points turn away (a door
-#: past the camera's line of sight; fewer are details that hide themselves, which are left out).
-FLIP_MARGIN = 0.34
+#: ... and the camera sees the link's other face there when the cosine is below minus this,
+#: in a frame where at least ``FLIP_SHARE`` of the points turn away (a door past the camera's
+#: line of sight; fewer are details that hide themselves, which are left out). The other face is
+#: then seen at an incidence of acos(-cos): the simulated Kinect loses returns from 70 degrees
+#: on and all beyond 82 (cos 0.14), and keeps what it sees in between. Measured on the cabinet
+#: door (20 frames, the back face shown from 67 to 82.5 degrees of opening at cosines of 0.07 to
+#: 0.38, 20 mm behind the front face): with 0.34 (cos 70 degrees) fewer than a quarter of the
+#: points of any noise-free frame turned away that far, no frame was taken to see the other
+#: face, the front face was registered onto the back face and the axis came out 25 to 44 mm
+#: off (random states 0-2; 0.2 to 1.1 mm now). 0.15 also flagged frames of the
+#: Microwave_7236 door seen at grazing incidence (axis 16 and 66 degrees off on 2 of 9 runs);
+#: 0.25 does not.
+FLIP_MARGIN = 0.25
 FLIP_SHARE = 0.25
 
 #: Rounds of correspondences at the last radius that the joint optimisation adds to its radius
@@ -297,6 +333,26 @@ TRIAL_AGREE_DEG = 5.0
 #: 0-1, random states 0-1).
 REF_POOL = 4
 REF_POOL_MAX = 20
+
+#: With the link's other face (``view_point``, and a frame sees it) the joint optimisation also
+#: moves the moving points of a second reference frame to every other frame, the reference
+#: frame included (:func:`_second_reference`), this share of ``max_points`` of them. Why: a
+#: door's reference frame is its closed one, which sees only faces parallel to the door (its
+#: front, the handle's front); their point-to-plane distances see a shift d of the axis only
+#: through the plane offsets (n(t) - n(0)) . d, and with the thickness a free parameter the
+#: frames that see the back face say little about d: along the direction that the front-face
+#: frames leave free (near the closed door's normal) axis point and thickness trade off (the
+#: cabinet door: module docstring). A frame opened part way sees faces across the door (its
+#: free edge, the handle's sides), whose distances see the axis's in-plane shift (R(t) - I) d
+#: in the other frames. Measured in the module docstring.
+SECOND_REF_SHARE = 0.5
+
+#: The second reference frame is the one farthest in state from the reference of those that see
+#: directly (not edge-on, not the other face) at least this share of the reference's moving
+#: points and show at least a quarter as many moving candidates. Among all frames (an 80-degree
+#: frame that sees the cabinet door's back face) it helped less: cabinet door seed 2, 28, 7
+#: and 10 mm (random states 0-2) against 0.4, 2.1 and 5.9.
+SECOND_REF_DIRECT = 0.5
 
 #: Largest link thickness (distance between a face and the face behind it) searched [m].
 MAX_THICKNESS_M = 0.1
@@ -508,6 +564,7 @@ def _irls(resid, jac, x0: NDArray, scale: float, n_iter: int = 12) -> tuple[NDAr
     Returns the parameters and the residuals there. The normal equations are tiny (a few axis
     parameters plus one state per frame), so this costs about one residual evaluation per step
     (``scipy.optimize.least_squares`` spends most of its time in an SVD of the tall Jacobian).
+    ``jac(x, r)`` gets the residuals at ``x`` as well (for its finite differences).
     """
 
     def huber_cost(r: NDArray) -> float:
@@ -519,10 +576,11 @@ def _irls(resid, jac, x0: NDArray, scale: float, n_iter: int = 12) -> tuple[NDAr
     cost = huber_cost(r)
     lam = 1e-3
     for _ in range(n_iter):
-        J = jac(x)
+        J = jac(x, r)
         w = np.minimum(1.0, scale / np.maximum(np.abs(r), 1e-12))
-        H = (J * w[:, None]).T @ J
-        g = (J * w[:, None]).T @ r
+        Jw = J * w[:, None]
+        H = Jw.T @ J
+        g = Jw.T @ r
         improved = False
         for _try in range(6):
             dx = -np.linalg.solve(H + lam * np.diag(np.diag(H) + 1e-12), g)
@@ -837,6 +895,7 @@ def _optimise(
     src_nrm: NDArray | None = None,
     eyes: NDArray | None = None,
     thick: float | None = 0.0,
+    second: tuple[int, NDArray, NDArray] | None = None,
 ) -> tuple[NDArray, NDArray, NDArray, float, float, float | None]:
     """Axis, origin and states (``s[ref]`` fixed) minimising the robust point-to-plane distance
     of the moved reference points to every frame, along ``src_nrm`` (the reference points'
@@ -847,15 +906,22 @@ def _optimise(
     :func:`_as_seen` says: points seen edge-on are left out, and points whose face has turned
     away are matched to the face behind, ``thick`` farther, with ``thick`` optimised with the
     joint (a door's front face registered onto its back face, one thickness away, biased the
-    axis position by 20 to 45 mm); with ``thick=None`` they are left out. Returns (axis, origin,
-    states, rms, inliers, thickness)."""
+    axis position by 20 to 45 mm); with ``thick=None`` they are left out.
+
+    ``second``: (frame index ``r2``, points shape (n2, 3), normals shape (n2, 3) oriented
+    towards ``eyes[r2]``), the moving points of a second reference frame (``SECOND_REF_SHARE``),
+    moved from ``r2`` to every other frame (the reference frame included) by ``s[k] - s[r2]``
+    with the same joint; ``s[r2]`` is then a parameter of both sets of residuals. Returns (axis,
+    origin, states, rms, inliers, thickness)."""
     K = len(frames)
-    use = [k for k in range(K) if frames[k] is not None and k != ref and np.isfinite(s0[k])]
     a, o, s = a0.copy(), o0.copy(), s0.copy()
     rev = jtype is JointType.REVOLUTE
     n_geo = 4 if rev else 2
     rms = inl = math.nan
     sighted = eyes is not None and src_nrm is not None
+    sources = [(ref, src, src_nrm)]
+    if second is not None and sighted and np.isfinite(s0[second[0]]) and second[0] != ref:
+        sources.append(second)
     # the radius schedule, then the last radius again until the joint settles: each round
     # re-finds the correspondences once, and a tilted start needs more rounds than the schedule
     # has (CabinetTall_46236 door: 3.9 degrees after the schedule, 1.5 after 4 more rounds)
@@ -863,36 +929,45 @@ def _optimise(
     for i_rad, rad in enumerate(sched):
         a_prev, o_prev = a.copy(), o.copy()
         e1, e2 = _perp_basis(a)
-        # correspondences at the current estimate
+        # correspondences at the current estimate: (frame k, source frame j, moved points'
+        # reference positions, frame points, directions, flipped)
         pairs = []
         n_in = n_all = 0
-        for k in use:
-            p, nk, keep, flip = _as_seen(
-                jtype, a, o, s[k] - s[ref], src, src_nrm, eyes[k] if sighted else None, thick
-            )
-            d, j = frames[k].tree.query(p, k=1, distance_upper_bound=rad)
-            ok = np.isfinite(d)
-            n_in += int(ok.sum())
-            n_all += len(p)
-            if ok.sum() >= 3:
-                kidx = np.flatnonzero(keep) if keep is not None else np.arange(len(p))
-                fl_all = flip.astype(np.float64) if flip is not None else np.zeros(len(p))
-                if src_nrm is None:  # the frame's normals
-                    nt = frames[k].nrm[j[ok]]
-                else:  # the reference's, moved with the link (and the frame's: a turn)
-                    if nk is None:
-                        nk = src_nrm @ _rodrigues(a, s[k] - s[ref]).T if rev else src_nrm
-                    nt = _symmetric_normals(nk[ok], frames[k].nrm[j[ok]]) if rev else nk[ok]
-                ii, q, fl = kidx[ok], frames[k].pts[j[ok]], fl_all[ok]
-                pairs.append((k, ii, q, nt, fl))
+        for j, pts_j, nrm_j in sources:
+            use = [k for k in range(K) if frames[k] is not None and k != j and np.isfinite(s[k])]
+            for k in use:
+                p, nk, keep, flip = _as_seen(
+                    jtype, a, o, s[k] - s[j], pts_j, nrm_j, eyes[k] if sighted else None, thick
+                )
+                d, jj = frames[k].tree.query(p, k=1, distance_upper_bound=rad)
+                ok = np.isfinite(d)
+                n_in += int(ok.sum())
+                n_all += len(p)
+                if ok.sum() >= 3:
+                    kidx = np.flatnonzero(keep) if keep is not None else np.arange(len(p))
+                    fl_all = flip.astype(np.float64) if flip is not None else np.zeros(len(p))
+                    if nrm_j is None:  # the frame's normals
+                        nt = frames[k].nrm[jj[ok]]
+                    else:  # the reference's, moved with the link (and the frame's: a turn)
+                        if nk is None:
+                            nk = nrm_j @ _rodrigues(a, s[k] - s[j]).T if rev else nrm_j
+                        nt = _symmetric_normals(nk[ok], frames[k].nrm[jj[ok]]) if rev else nk[ok]
+                    q, fl = frames[k].pts[jj[ok]], fl_all[ok]
+                    pairs.append((k, j, pts_j[kidx[ok]], q, nt, fl))
         inl = n_in / max(n_all, 1)
         if not pairs:
             break
+        # one state parameter per frame (relative to the reference's), in order of appearance
+        col: dict[int, int] = {}
+        for k, j, *_r in pairs:
+            for f in (k, j):
+                if f != ref and f not in col:
+                    col[f] = n_geo + len(col)
         # the thickness is a parameter when enough matched points see the other face
-        fit_t = sighted and thick is not None and sum(float(pr[4].sum()) for pr in pairs) >= 20
-        n_par = n_geo + len(pairs) + int(fit_t)
-        rows = np.cumsum([0] + [len(pr[1]) for pr in pairs])
-        blocks = [(src[ii], q, n, fl) for _k, ii, q, n, fl in pairs]
+        fit_t = sighted and thick is not None and sum(float(pr[5].sum()) for pr in pairs) >= 20
+        n_par = n_geo + len(col) + int(fit_t)
+        rows = np.cumsum([0] + [len(pr[2]) for pr in pairs])
+        blocks = [(col.get(k, -1), col.get(j, -1), p, q, n, fl) for k, j, p, q, n, fl in pairs]
 
         def unpack(x: NDArray, a=a, o=o, e1=e1, e2=e2) -> tuple[NDArray, NDArray]:
             ax = a + x[0] * e1 + x[1] * e2
@@ -900,20 +975,24 @@ def _optimise(
             org = o + (x[2] * e1 + x[3] * e2 if rev else 0.0)
             return ax, org
 
+        def state(x: NDArray, c: int) -> float:
+            return x[c] if c >= 0 else 0.0  # -1: the reference frame
+
         def resid(
             x: NDArray, blocks=blocks, unpack=unpack, fit_t=fit_t, th0=thick or 0.0
         ) -> NDArray:
             ax, org = unpack(x)
             th = x[-1] if fit_t else th0
             out = []
-            for i, (p, q, n, fl) in enumerate(blocks):
-                m = _move(jtype, ax, org, x[n_geo + i], p)
+            for ck, cj, p, q, n, fl in blocks:
+                m = _move(jtype, ax, org, state(x, ck) - state(x, cj), p)
                 # a point matched to the face behind lies ``th`` farther along -n
                 out.append(np.einsum("ij,ij->i", n, m - q) - th * fl)
             return np.concatenate(out)
 
         def jac(
             x: NDArray,
+            r0: NDArray,
             blocks=blocks,
             unpack=unpack,
             rows=rows,
@@ -923,34 +1002,38 @@ def _optimise(
             fit_t=fit_t,
         ) -> NDArray:
             J = np.zeros((rows[-1], n_par))
-            r0 = resid(x)
             for c in (0, 1):  # axis direction: forward differences
                 xh = x.copy()
                 xh[c] += 1e-6
                 J[:, c] = (resid(xh) - r0) / 1e-6
             ax, org = unpack(x)
-            for i, (p, _q, n, fl) in enumerate(blocks):
+            for i, (ck, cj, p, _q, n, fl) in enumerate(blocks):
                 sl = slice(rows[i], rows[i + 1])
                 if fit_t:
                     J[sl, -1] = -fl
                 if rev:
-                    R = _rodrigues(ax, x[n_geo + i])
+                    R = _rodrigues(ax, state(x, ck) - state(x, cj))
                     v = (p - org) @ R.T
-                    J[sl, n_geo + i] = np.einsum("ij,ij->i", n, np.cross(ax, v))
+                    d_s = np.einsum("ij,ij->i", n, np.cross(ax, v))
                     J[sl, 2] = n @ (e1 - R @ e1)
                     J[sl, 3] = n @ (e2 - R @ e2)
                 else:
-                    J[sl, n_geo + i] = n @ ax
+                    d_s = n @ ax
+                if ck >= 0:
+                    J[sl, ck] += d_s
+                if cj >= 0:
+                    J[sl, cj] -= d_s
             return J
 
         x0 = np.zeros(n_par)
-        x0[n_geo : n_geo + len(pairs)] = [s[k] - s[ref] for k, *_r in pairs]
+        for f, c in col.items():
+            x0[c] = s[f] - s[ref]
         if fit_t:
             x0[-1] = thick
         xs, r = _irls(resid, jac, x0, voxel)
         a, o = unpack(xs)
-        for i, (k, *_r) in enumerate(pairs):
-            s[k] = s[ref] + xs[n_geo + i]
+        for f, c in col.items():
+            s[f] = s[ref] + xs[c]
         if fit_t:
             thick = float(np.clip(xs[-1], 0.0, MAX_THICKNESS_M))
         s = _wrap(jtype, s, ref)
@@ -1180,6 +1263,50 @@ def _moving_mask_joint(
                 m[keep] = seen
         d_mv.append(frames[k].tree.query(m, k=1)[0])
     return np.median(d_st, axis=0) - np.median(d_mv, axis=0) > 0.5 * voxel
+
+
+def _second_reference(
+    jtype, a, o, s, frames, targets, ref, voxel, raw, eyes, thick, n_max, gen, src, exclude=()
+) -> tuple[int, NDArray, NDArray] | None:
+    """The second reference frame of the joint optimisation (``SECOND_REF_SHARE``): of the
+    frames whose moving candidates (``targets``) hold at least a quarter of the reference's, the
+    one whose state lies farthest from the reference's (frames in ``exclude`` left out); its
+    points that the joint's motion explains better than staying put (:func:`_moving_mask_joint`,
+    as seen from ``eyes``) and that lie within 3 voxels of the reference's moving points ``src``
+    (shape (n_src, 3)) moved there, at most ``n_max`` of them (random, ``gen``), with their
+    normals (PCA of ``SRC_NORMAL_K`` raw points of that frame, ``raw[r2]``, oriented towards
+    ``eyes[r2]``). Returns (r2, points shape (n2, 3), normals shape (n2, 3)), or None (no such
+    frame, or fewer than 10 such points)."""
+    if targets[ref] is None:
+        return None
+    n_ref = len(targets[ref].pts)
+    cand = [
+        k
+        for k in range(len(frames))
+        if k != ref
+        and k not in exclude
+        and frames[k] is not None
+        and targets[k] is not None
+        and np.isfinite(s[k])
+        and len(targets[k].pts) >= 0.25 * n_ref
+    ]
+    if not cand:
+        return None
+    r2 = max(cand, key=lambda k: abs(s[k] - s[ref]))
+    pts = targets[r2].pts
+    nrm = _orient(_normals(pts, SRC_NORMAL_K, raw[r2]), pts, eyes[r2])
+    mov = _moving_mask_joint(jtype, a, o, s, pts, frames, r2, voxel, sight=(nrm, eyes, thick))
+    # ... and near the reference's moving points moved there (the same link: its faces that the
+    # reference frame does not see adjoin those it sees; what the opening reveals need not).
+    # Without it the last optimisation took the Microwave_7236's axis (seed 1, random state 2)
+    # from 5 to 68 mm off
+    near = cKDTree(_move(jtype, a, o, s[r2] - s[ref], src)).query(pts, k=1)[0] <= 3.0 * voxel
+    idx = np.flatnonzero(mov & near)
+    if len(idx) < 10:
+        return None
+    if len(idx) > n_max:
+        idx = np.sort(gen.choice(idx, n_max, replace=False))
+    return r2, pts[idx], nrm[idx]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1983,13 +2110,39 @@ def refine_joints_from_clouds(
             s = _local_states(
                 jtype, a, o, s, src, targets, ref, voxel, tau, orders, win, sight=(sn, eyes, thick)
             )
+
+        def second_ref(a, o, s, targets, thick):
+            """The second reference frame's points for :func:`_optimise` (``SECOND_REF_SHARE``),
+            chosen among the frames that see the reference's moving points directly; None
+            without the view point, for a slide, or when no frame qualifies."""
+            if eyes is None or not rev or SECOND_REF_SHARE <= 0:
+                return None
+
+            def direct(k: int) -> float:
+                _m, _n, keep, flip = _as_seen(jtype, a, o, s[k] - s[ref], src, sn, eyes[k], thick)
+                return float(keep.sum() - flip.sum()) / len(src)
+
+            other = [
+                k
+                for k in range(K)
+                if frames[k] is not None
+                and k != ref
+                and np.isfinite(s[k])
+                and direct(k) < SECOND_REF_DIRECT
+            ]
+            n2 = max(10, int(SECOND_REF_SHARE * n_src))
+            return _second_reference(
+                jtype, a, o, s, frames, targets, ref, voxel, cl, eyes, thick, n2, gen, src, other
+            )
+
+        second = second_ref(a, o, s, targets, thick)
         a, o, s, rms, inl, thick = _optimise(
-            jtype, a, o, s, src, targets, ref, voxel, radii, sn, eyes, thick
+            jtype, a, o, s, src, targets, ref, voxel, radii, sn, eyes, thick, second
         )
         sight = None if eyes is None else (sn, eyes, thick)
         s = _local_states(jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2, sight=sight)
         a, o, s, rms, inl, thick = _optimise(
-            jtype, a, o, s, src, targets, ref, voxel, radii[2:], sn, eyes, thick
+            jtype, a, o, s, src, targets, ref, voxel, radii[2:], sn, eyes, thick, second
         )
         sight_ref = None if eyes is None else (src_normals(pool), eyes, thick)
         mov2 = _moving_mask_joint(jtype, a, o, s, pool, frames, ref, voxel, sight=sight_ref)
@@ -2002,6 +2155,7 @@ def refine_joints_from_clouds(
             s = _local_states(
                 jtype, a, o, s, src, targets, ref, voxel, tau, orders, win2, sight=sight
             )
+            second = second_ref(a, o, s, targets, thick)
             a, o, s, rms, inl, thick = _optimise(
                 jtype,
                 a,
@@ -2015,6 +2169,7 @@ def refine_joints_from_clouds(
                 sn,
                 eyes,
                 thick,
+                second,
             )
         explained = float((mov_pool & mov2).sum() / max(mov_pool.sum(), 1))
         return a, o, s, rms, inl, thick, src, explained
@@ -2047,6 +2202,12 @@ def refine_joints_from_clouds(
         if sc is None or sc[0] is not JointType.REVOLUTE:
             return start
         a_s, o_s = (sc[1], sc[2]) if sc[1] @ a0 >= 0 else (-sc[1], sc[2])
+        # the same-side frames' screw axis must agree with the start's (SCREW_AGREE_DEG): a few
+        # same-side frames whose rotations barely differ gave an axis 69 degrees off (the
+        # Microwave_7236's seed 1, random state 1). Without this test 4 of the Microwave_7236's
+        # 9 runs changed: 0.25 to 0.62 degrees / 1.6 to 22.2 mm (0.22 to 0.29 / 0.1 to 6.6 mm)
+        if abs(float(a_s @ a0)) < math.cos(math.radians(SCREW_AGREE_DEG)):
+            return start
         s_s = np.full(K, np.nan)
         s_s[ref] = 0.0
         for k in ok:
