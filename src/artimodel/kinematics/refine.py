@@ -265,8 +265,9 @@ SRC_NORMAL_K = 30
 #: Revolute joints only: a slide's direction is seen only through the few faces not parallel to
 #: it (the CabinetTall_46236 drawer's 4 cm front strip), and the sum took that drawer's seed 0
 #: from 0.3-0.5 to 1.7-1.8 degrees (random states 0-2). The plates' weakly observed axis
-#: position (module docstring) moves with it, 9 runs each, median (max) mm: cabinet door 7.6
-#: (21.5) -> 11.6 (33.3), car door 1.0 (7.2) -> 3.6 (5.3), dishwasher 3.8 (7.3) -> 1.8 (2.6),
+#: position (module docstring) moved with it (measured before ``SECOND_REF_SHARE``, which took
+#: the cabinet door to 2.1 mm), 9 runs each, median (max) mm: cabinet door 7.6 (21.5) -> 11.6
+#: (33.3), car door 1.0 (7.2) -> 3.6 (5.3), dishwasher 3.8 (7.3) -> 1.8 (2.6),
 #: Microwave_7236 8.0 (46.9) -> 7.6 (31.5); the axes' medians within 0.08 degrees.
 SYM_AGREE_DEG = 60.0
 
