@@ -298,43 +298,95 @@ def _grasp_points(joints: list[Joint], demos: list, state: NDArray) -> dict[int,
     return {0: out}
 
 
+def _depth_views(recording, frames: NDArray[np.int64]) -> list:
+    """The whole depth images of the recording's ``frames`` (frame indices) with the camera pose,
+    as ``kinematics.refine_joints_from_clouds``'s ``views``: what each frame's camera sees, so
+    that object points the arm hides, or that the segmentation drops, are not taken for moving
+    ones."""
+    from .kinematics import DepthView
+
+    T = recording.meta.T_cam2world
+    return [
+        DepthView(recording.depth(int(i)).astype(np.float32), recording.intrinsics, T)
+        for i in frames
+    ]
+
+
 def _joint_from_clouds(
     rep: BuildReport,
     seen: NDArray[np.int64],
     eye: NDArray[np.float64],
     params: BuildParams,
     why: str = "the node traces show no moving link",
+    recording=None,
+    rest: NDArray[np.int64] | None = None,
 ) -> tuple[list[Joint], NDArray[np.float64] | None]:
     """The vision-only joint from the object clouds alone, for when the skeleton node traces show
     none, or joints that the clouds do not confirm (``why`` begins the notes):
     ``kinematics.refine_joints_from_clouds`` without a coarse joint, on ``CLOUD_TRIALS`` random
     subsamples of the moving points that must agree. Returns the joints and the states of the
     ``seen`` frames, shape (n_seen, n_joints); ([], None) with a note in ``rep`` when the clouds
-    show no consistent moving part."""
-    from .kinematics import refine_joints_from_clouds
+    show no consistent moving part.
 
-    clouds = [rep.observations[k].points for k in seen]
-    if sum(len(c) > 0 for c in clouds) < 3:
-        return [], None
-    try:
-        joints, states, info = refine_joints_from_clouds(
-            [],
-            clouds,
-            None,
-            view_point=eye,
-            random_state=params.random_state,
-            return_info=True,
-            n_trials=CLOUD_TRIALS,
+    When they show none and the ``recording`` is given, the search is made once more with what
+    the frames' depth images show (``views``, :func:`_depth_views`: the arm hides the small link's
+    body, or the segmentation drops a piece of it, and those points are no moving ones), with the
+    ``rest`` frames (positions in ``rep.observations``: the link without the arm on it) and with
+    trials on 70 % of a small link's moving points (``kinematics.refine.TRIAL_SHARE``, or they
+    repeat one computation). Only as a second search: used in every search (the trace joints'
+    refinement too), the depth images moved joints found without them (standard evaluation's
+    recordings: CabinetTall_46236 door seed 0 0.06 -> 1.00 deg, its drawer seeds 0-1 found ->
+    refused, Microwave_7236 seed 2 0.41 -> 0.65 deg, car door seed 2 0.04 -> 0.41 deg). As the
+    second search: Faucet_148 seeds 0-2 refused -> 0.80, 1.22, 1.94 deg (axis position 0.7, 2.4,
+    0.5 mm); the tap's seeds stay refused (one-off ``/tmp/lead9/abl.py``).
+    """
+    from .kinematics import refine_joints_from_clouds
+    from .kinematics.refine import TRIAL_SHARE
+
+    def search(use: NDArray[np.int64], views: list | None, share: float):
+        clouds = [rep.observations[k].points for k in use]
+        if sum(len(c) > 0 for c in clouds) < 3:
+            return [], None, "fewer than 3 frames with an object cloud"
+        try:
+            joints, states, info = refine_joints_from_clouds(
+                [],
+                clouds,
+                None,
+                view_point=eye,
+                random_state=params.random_state,
+                return_info=True,
+                n_trials=CLOUD_TRIALS,
+                views=views,
+                trial_share=share,
+            )
+        except KinematicsError as exc:
+            return [], None, str(exc)
+        if not info.refined:
+            return [], None, info.reason
+        kept = np.asarray(states)[np.isin(use, seen)]
+        return joints, kept, f"within {info.axis_spread_deg:.1f} deg"
+
+    seen = np.asarray(seen, dtype=np.int64)
+    joints, states, said = search(seen, None, 1.0)
+    how = ""
+    if not joints and recording is not None:
+        use = seen
+        if rest is not None and len(rest):
+            use = np.sort(np.concatenate([np.asarray(rest, dtype=np.int64), seen]))
+        first = said
+        joints, states, said = search(
+            use, _depth_views(recording, rep.frame_indices[use]), TRIAL_SHARE
         )
-    except KinematicsError as exc:
-        rep.notes.append(f"{why}, nor do the object clouds show one moving part: {exc}")
-        return [], None
-    if not info.refined:
-        rep.notes.append(f"{why}, nor do the object clouds show one moving part: {info.reason}")
+        how = (
+            f" (the clouds alone showed none: {first}; with what the depth images show"
+            f"{' and the rest frames' if len(use) > len(seen) else ''})"
+        )
+    if not joints:
+        rep.notes.append(f"{why}, nor do the object clouds show one moving part: {said}")
         return [], None
     rep.notes.append(
-        f"{why}; the object clouds show one moving part: a {joints[0].type.value} joint (three "
-        f"random subsamples agree within {info.axis_spread_deg:.1f} deg)"
+        f"{why}; the object clouds show one moving part{how}: a {joints[0].type.value} joint "
+        f"(three random subsamples agree {said})"
     )
     return joints, states
 
@@ -377,7 +429,12 @@ def _without_joints(
 
 
 def _refine_trace_joints(
-    rep: BuildReport, seen: NDArray[np.int64], eye: NDArray[np.float64], params: BuildParams
+    rep: BuildReport,
+    seen: NDArray[np.int64],
+    eye: NDArray[np.float64],
+    params: BuildParams,
+    recording=None,
+    rest: NDArray[np.int64] | None = None,
 ) -> bool:
     """Refine the node traces' joints on the object clouds of the ``seen`` frames
     (``kinematics.refine_joints_from_clouds``), in place: ``rep.trace_joints``, its
@@ -396,6 +453,8 @@ def _refine_trace_joints(
     (``rinfo.chain_failed``). Measured once: Microwave_7236 seed 2, whose two-node skeleton gave
     two joints 60 deg off, 0.2-0.4 deg as one joint; the noise-free cabinet door, whose chain
     refinement kept a child sweeping 0.7 deg about an axis 1.2 km away.
+
+    ``recording`` and ``rest`` are passed on to :func:`_joint_from_clouds`.
     """
     from .kinematics import refine_joints_from_clouds
 
@@ -430,7 +489,9 @@ def _refine_trace_joints(
             f"dropped, vision-only joint count {len(refined)}"
         )
     if unconfirmed:
-        found, found_states = _joint_from_clouds(rep, seen, eye, params, why=unconfirmed)
+        found, found_states = _joint_from_clouds(
+            rep, seen, eye, params, why=unconfirmed, recording=recording, rest=rest
+        )
         if not found:
             if n_trace == 1:
                 rep.trace_joints = []
@@ -574,7 +635,9 @@ def build_model(
             rep.notes.append(f"node traces gave no joint: {exc}")
         if rep.trace_joints and params.refine_trace_joints:
             t_ref = time.perf_counter()
-            clouds_alone = _refine_trace_joints(rep, seen, eye, params)
+            clouds_alone = _refine_trace_joints(
+                rep, seen, eye, params, recording, np.flatnonzero(at_rest)
+            )
             rep.timings["refine"] = time.perf_counter() - t_ref
             n_joints = max(len(rep.trace_joints), 1 if demos else 0)
     else:
@@ -587,7 +650,9 @@ def build_model(
         # the skeleton does not move where a part of the object does (a drawer below a tall
         # cabinet's body line): the moving part sought on the object clouds alone
         t_ref = time.perf_counter()
-        found, vision_states = _joint_from_clouds(rep, seen, eye, params)
+        found, vision_states = _joint_from_clouds(
+            rep, seen, eye, params, recording=recording, rest=np.flatnonzero(at_rest)
+        )
         rep.timings["refine"] = time.perf_counter() - t_ref
         if found:
             rep.trace_joints = found

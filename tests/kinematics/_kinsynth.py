@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from artimodel.geometry import rotate_about_line, rotation_about_axis
+from artimodel.types import Intrinsics
 
 
 def unit(v):
@@ -119,11 +120,112 @@ def plate_cloud(rng, angle, axis, origin, n=1500, noise_m=0.002, with_frame=True
     return pts, np.concatenate(link)
 
 
+# ----------------------------------------------------------------------------------------------
+# a small lever on a box seen by a depth camera (z-buffer of sampled surfaces)
+
+LEVER_INTRINSICS = Intrinsics(200, 150, 160.0, 160.0, 99.5, 74.5)
+
+
+def _camera_tilted(eye, tilt_deg=35.0):
+    """Camera at ``eye`` looking along world +x, tilted down by ``tilt_deg``; T_cam2world."""
+    t = np.radians(tilt_deg)
+    z = np.array([np.cos(t), 0.0, -np.sin(t)])
+    x = np.array([0.0, -1.0, 0.0])
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, 3] = eye
+    return T
+
+
+def box_surface(lo, hi, step):
+    """Points on the six faces of an axis-aligned box, spacing ``step``, shape (n, 3)."""
+    out = []
+    for ax in range(3):
+        others = [i for i in range(3) if i != ax]
+        g = np.meshgrid(*[np.arange(lo[i], hi[i] + 1e-9, step) for i in others], indexing="ij")
+        for val in (lo[ax], hi[ax]):
+            p = np.zeros((g[0].size, 3))
+            p[:, ax] = val
+            p[:, others[0]] = g[0].ravel()
+            p[:, others[1]] = g[1].ravel()
+            out.append(p)
+    return np.vstack(out)
+
+
+def render_points(pts, labels, T, intr, rng, noise_m):
+    """z-buffer of sampled surface points: the depth image, shape (height, width) (0: nothing),
+    and per pixel hit the visible point at its noisy depth and its label."""
+    pc = (pts - T[:3, 3]) @ T[:3, :3]
+    z = pc[:, 2]
+    zs = np.where(z > 0.1, z, 1.0)
+    u = np.round(intr.fx * pc[:, 0] / zs + intr.cx).astype(int)
+    v = np.round(intr.fy * pc[:, 1] / zs + intr.cy).astype(int)
+    ok = np.flatnonzero((z > 0.1) & (u >= 0) & (u < intr.width) & (v >= 0) & (v < intr.height))
+    pix = v[ok] * intr.width + u[ok]
+    order = np.lexsort((z[ok], pix))
+    first = np.r_[True, pix[order][1:] != pix[order][:-1]]
+    win = ok[order][first]
+    zn = z[win] + rng.normal(0.0, noise_m, len(win))
+    depth = np.zeros(intr.height * intr.width)
+    depth[v[win] * intr.width + u[win]] = zn
+    seen = T[:3, 3] + (pts[win] - T[:3, 3]) * (zn / z[win])[:, None]
+    return depth.reshape(intr.height, intr.width), seen, labels[win]
+
+
+def lever_on_box_frames(seed=0, n_frames=12, arm=True, drop=True, noise_m=0.001):
+    """A 14 x 2 x 2 cm lever on a static 30 cm box, turning 0 -> 80 deg about a vertical axis,
+    seen from above and in front. In the second half of the frames (those that differ most from
+    the first) an arm-like plate in front of the box hides most of its front (``arm``; the
+    object cloud then lacks those points, the depth image holds the plate), and the
+    segmentation drops the lower front it still sees (``drop``; the depth image holds it).
+
+    Returns
+    -------
+    clouds : list of ndarray, each shape (n_f, 3)
+        The object's visible points, world frame.
+    depths : list of ndarray, each shape (150, 200)
+    T_cam2world : ndarray, shape (4, 4)
+    states : ndarray, shape (n_frames,)
+    axis, origin : ndarray, shape (3,)
+    labels : list of ndarray, each shape (n_f,)
+        10 for the box's points, 11 for the lever's.
+    """
+    rng = np.random.default_rng(seed)
+    T = _camera_tilted(np.array([0.3, 0.0, 1.6]))
+    axis, origin = np.array([0.0, 0.0, 1.0]), np.array([1.35, 0.05, 0.8])
+    body = box_surface(np.array([1.2, -0.15, 0.5]), np.array([1.5, 0.15, 0.8]), 0.004)
+    lever0 = box_surface(np.array([1.34, -0.08, 0.8]), np.array([1.36, 0.06, 0.82]), 0.003)
+    plate = box_surface(np.array([0.95, -0.3, 0.3]), np.array([0.96, 0.3, 0.98]), 0.004)
+    states = np.radians(np.linspace(0.0, 80.0, n_frames))
+    clouds, depths, cloud_labels = [], [], []
+    for k, s in enumerate(states):
+        late = k >= n_frames // 2
+        parts = [body, rotate_about_line(lever0, axis, origin, s)]
+        labels = [np.full(len(body), 10), np.full(len(lever0), 11)]
+        if arm and late:
+            parts.append(plate)
+            labels.append(np.full(len(plate), 1))
+        depth, seen, lab = render_points(
+            np.vstack(parts), np.concatenate(labels), T, LEVER_INTRINSICS, rng, noise_m
+        )
+        keep = lab >= 10
+        if drop and late:
+            keep &= ~((lab == 10) & (seen[:, 0] < 1.21) & (seen[:, 2] < 0.7))
+        clouds.append(seen[keep])
+        cloud_labels.append(lab[keep])
+        depths.append(depth)
+    return clouds, depths, T, states, axis, origin, cloud_labels
+
+
 __all__ = [
     "unit",
     "door_arc",
     "drawer_track",
     "two_link_traces",
     "plate_cloud",
+    "box_surface",
+    "render_points",
+    "lever_on_box_frames",
+    "LEVER_INTRINSICS",
     "rotation_about_axis",
 ]

@@ -818,3 +818,94 @@ def test_optimise_with_a_second_reference_frame():
     assert s[0] == s0[0]
     assert np.max(np.abs(np.degrees(s - states))) < 0.3  # the second frame's state included
     assert rms < 0.003
+
+
+# ----------------------------------------------------------------------------------------------
+# what the frames' depth images show (views), the trials' subsamples
+
+
+def _lever_views(seed, **kw):
+    from _kinsynth import LEVER_INTRINSICS, lever_on_box_frames
+
+    from artimodel.kinematics import DepthView
+
+    clouds, depths, T, states, axis, origin, labels = lever_on_box_frames(seed, **kw)
+    views = [DepthView(d, LEVER_INTRINSICS, T) for d in depths]
+    truth = Joint(JointType.REVOLUTE, axis, origin, 0.0, float(states[-1]))
+    return clouds, views, T[:3, 3], states, truth, labels
+
+
+def _voxel_frames(clouds, voxel):
+    from scipy.spatial import cKDTree
+
+    from artimodel.geometry import voxel_downsample
+    from artimodel.kinematics.refine import _Frame, _normals
+
+    out = []
+    for c in clouds:
+        p, _ = voxel_downsample(c, voxel)
+        out.append(_Frame(p, _normals(p), cKDTree(p)))
+    return out
+
+
+@pytest.mark.parametrize("arm, drop", [(True, False), (False, True), (True, True)])
+def test_views_keep_a_hidden_or_dropped_body_out_of_the_moving_points(arm, drop):
+    """A lever on a box; in the frames that differ most from the first an arm-like plate hides
+    most of the box's front (``arm``), or the segmentation drops the part of it that it sees
+    (``drop``). From the clouds alone those box points look moved; with the frames' depth images
+    (``views``) they are no evidence of motion, and the moving points are the lever's, in both
+    of the refinement's tests (stage 1, and the re-choice with a joint)."""
+    from scipy.spatial import cKDTree
+
+    from artimodel.kinematics.refine import _moving_mask_free, _moving_mask_joint
+
+    clouds, views, _eye, states, truth, labels = _lever_views(0, arm=arm, drop=drop)
+    voxel = 0.004
+    frames = _voxel_frames(clouds, voxel)
+    ref_pts = frames[0].pts
+    lab = labels[0][cKDTree(clouds[0]).query(ref_pts)[1]]
+    lever = lab == 11
+    free = [_moving_mask_free(ref_pts, frames, 0, 3 * voxel, v) for v in (None, views)]
+    joint = [
+        _moving_mask_joint(
+            JointType.REVOLUTE, truth.axis, truth.origin, states, ref_pts, frames, 0, voxel, views=v
+        )
+        for v in (None, views)
+    ]
+    # measured on seeds 0-2: box points of stage 1 643-880 -> 0-2, of the re-choice 21-22 -> 2-3;
+    # the lever's 51-60 of 72 kept
+    for (without, with_views), n_box in ((free, 500), (joint, 15)):
+        assert (without & ~lever).sum() > n_box
+        assert (with_views & ~lever).sum() <= 5
+        assert (with_views & lever).sum() >= 0.9 * (without & lever).sum() > 40
+
+
+def test_views_must_match_the_clouds():
+    clouds, views, _eye, _s, _t, _l = _lever_views(0, n_frames=4)
+    with pytest.raises(KinematicsError, match=r"Expected views as a list of 4 DepthView"):
+        refine_joints_from_clouds([], clouds, views=views[:3])
+    with pytest.raises(KinematicsError, match=r"Expected views\[1\] to be a DepthView or None"):
+        refine_joints_from_clouds([], clouds, views=[views[0], np.zeros((150, 200)), None, None])
+    with pytest.raises(KinematicsError, match=r"Expected point_share in \(0, 1\]"):
+        refine_joints_from_clouds([], clouds, point_share=0.0)
+    with pytest.raises(KinematicsError, match=r"Expected trial_share in \(0, 1\], got 1.5"):
+        refine_joints_from_clouds([], clouds, trial_share=1.5)
+
+
+def test_trials_after_the_first_use_a_share_of_the_moving_points(monkeypatch):
+    import artimodel.kinematics.refine as refine_mod
+
+    clouds, _states, _truth = _tilted_door_frames(seed=2, n_frames=4)
+    shares = []
+
+    def fake(joints, cl, fs=None, *, random_state=None, point_share=1.0, **kw):
+        shares.append(point_share)
+        j = Joint(JointType.REVOLUTE, [0.0, 0.0, 1.0], [0.0, 0.0, 0.0], 0.0, 1.0)
+        return [j], np.zeros((len(cl), 1)), refine_mod.RefineInfo(refined=True)
+
+    monkeypatch.setattr(refine_mod, "refine_joints_from_clouds", fake)
+    refine_mod._trials([], clouds, None, 3, 5.0, True, {}, 0)
+    assert shares == [1.0, 1.0, 1.0]  # the default: every trial on all of a small link's points
+    shares.clear()
+    refine_mod._trials([], clouds, None, 3, 5.0, True, {}, 0, refine_mod.TRIAL_SHARE)
+    assert shares == [1.0, refine_mod.TRIAL_SHARE, refine_mod.TRIAL_SHARE]

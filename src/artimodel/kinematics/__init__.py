@@ -22,6 +22,7 @@ from .refine import RefineInfo, refine_joints_from_clouds
 from .slip import refit_for_hand_slip
 from .state import estimate_joint_state, make_state_reference, pose_points, states_at_times
 from .tracking import default_gate, track_nodes
+from .visibility import DepthView
 
 __all__ = [
     "JointCountResult",
@@ -46,4 +47,5 @@ __all__ = [
     "states_at_times",
     "default_gate",
     "track_nodes",
+    "DepthView",
 ]

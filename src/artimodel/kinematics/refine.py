@@ -173,6 +173,30 @@ stage 2) seemed to see its other side, and the fitted thickness (80 to 100 mm) t
 to 230 mm off. The one-face pass draws its points from its own generator, so that the refinement
 with the other face, when a frame sees it, draws what it drew before.
 
+**What the frames' depth images show** (``views``). A reference point missing from the clouds
+of the frames that differ most is no evidence that it moved where that frame's camera does not
+see its place (the arm in front of it), nor where the depth image shows a surface in its place
+that the object cloud lacks (the segmentation dropped a piece the arm cut off); a surface the
+object cloud holds is left to the cloud distance (a thin lever lying on its body, turned away,
+leaves its place at the body's surface). Both tests (:func:`_sighted`, :mod:`.visibility`,
+margin ``HIDE_MARGIN_M``) decide stage 1 and the moving points' re-choices. Faucet_148, seeds
+0-2, its rest frame (the arm parked) the reference, moving reference points of stage 1 by
+ground-truth label (one-off ``/tmp/lead9/stage1.py``): body 800-831 and lever 9-24 without the
+images, body 0 and lever 278-283 with them. A synthetic lever on a box whose front an arm-like
+plate hides, or the segmentation drops, in the frames that differ most (tests, seeds 0-2): box
+points of stage 1 643-880 -> 0-2, of the re-choice with the true joint 21-22 -> 2-3, the
+lever's kept. The pipeline asks for them only where the clouds alone show no moving part
+(``artimodel.pipeline._joint_from_clouds``: in every search they moved joints found without
+them).
+
+*The trials of a small link* (``trial_share``, ``TRIAL_SHARE``). When fewer than ``max_points``
+points move, the subsample of ``max_points`` takes all of them, and trials that differ only in
+their random state repeat one computation: on the standard tap recordings (seeds 0-2, rest frame
+and depth images) they agreed to 0.00 degrees on joints 42 to 89 degrees off. With
+``trial_share=TRIAL_SHARE`` the trials after the first take 70 % of the moving points at random,
+and the three taps are refused (trials 81 to 82 degrees apart, or of two types; one-off
+``/tmp/lead9/share1.py``).
+
 **Frames that show something else** (a frame whose cloud is much larger than the others',
 ``MAX_DIAG_RATIO``: the floor segmented instead of the object) are left out, and **a chain that
 the clouds do not show** (``chain_fallback``) is refined as one joint.
@@ -237,6 +261,7 @@ from ..errors import ConvergenceWarning, KinematicsError
 from ..geometry import rotation_about_axis, voxel_downsample
 from ..types import Joint, JointType
 from ..validation import check_points
+from .visibility import DepthView, hidden_mask, in_place_mask
 
 __all__ = ["RefineInfo", "refine_joints_from_clouds"]
 
@@ -324,6 +349,11 @@ SCREW_AGREE_DEG = 15.0
 #: that found the joint agree within 0.1 to 2 degrees; failed ones (the CabinetTall_46236
 #: drawer, the Faucet_148 lever) scatter by 20 to 90 degrees.
 TRIAL_AGREE_DEG = 5.0
+#: ``trial_share`` for a small link: the trials after the first refine on this share of the
+#: moving points when fewer than ``max_points`` move (the subsample of ``max_points`` then takes
+#: all of them, and trials that differ only in their random state repeat one computation; module
+#: docstring). The default ``trial_share`` of 1.0 keeps the former behaviour.
+TRIAL_SHARE = 0.7
 
 #: The pool of reference points that the moving points are drawn from holds at most this many
 #: times ``max_points`` (:func:`_reference_points`); when fewer than ``max_points`` of them
@@ -1213,21 +1243,62 @@ def _moving_targets(
     return out
 
 
-def _moving_mask_free(
-    ref_pts: NDArray, frames: list[_Frame | None], ref: int, tau: float
+def _sighted(
+    d: NDArray, view: DepthView | None, pts: NDArray, frame: _Frame, tol: float
 ) -> NDArray:
-    """Reference points far from the clouds of the frames that differ most (median of three)."""
+    """Distances ``d`` (shape (n,)) of ``pts`` to a frame's object cloud (``frame``), corrected
+    by what the frame's depth image shows at their places (:mod:`.visibility`): NaN where it
+    does not see their place (hidden: no evidence); 0 where it shows a surface in their place
+    that the object cloud lacks (farther than ``tol`` from it: the segmentation dropped it). A
+    surface the object cloud holds is left to ``d``: a thin lever lying on its body would
+    otherwise count as in place once it has turned away. ``d`` itself without a view."""
+    if view is None:
+        return d
+    d = d.copy()
+    place = np.flatnonzero(in_place_mask(view, pts) & (d > tol))
+    if len(place):
+        q = view.surface_points(pts[place])
+        d[place[frame.tree.query(q, k=1)[0] > tol]] = 0.0
+    d[hidden_mask(view, pts)] = np.nan
+    return d
+
+
+def _nanmedian(D: NDArray) -> NDArray:
+    """Median over axis 0 of the finite entries, NaN where a column has none."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN columns
+        return np.nanmedian(D, axis=0)
+
+
+def _moving_mask_free(
+    ref_pts: NDArray,
+    frames: list[_Frame | None],
+    ref: int,
+    tau: float,
+    views: list[DepthView | None] | None = None,
+) -> NDArray:
+    """Reference points far from the clouds of the frames that differ most (median of three).
+
+    With ``views`` (one :class:`DepthView` or None per frame) the distances are
+    :func:`_sighted`: a point counts in a frame only where its depth image sees the point's
+    place empty; a point no frame of the three sees is not moving."""
     D = []
     for k, f in enumerate(frames):
         if f is None or k == ref:
             continue
-        D.append(f.tree.query(ref_pts, k=1)[0])
+        d = f.tree.query(ref_pts, k=1)[0]
+        D.append(d if views is None else _sighted(d, views[k], ref_pts, f, tau))
     if not D:
         return np.zeros(len(ref_pts), bool)
     D = np.asarray(D)
-    diff = (tau < D).mean(axis=1)
+    if views is None:
+        diff = (tau < D).mean(axis=1)
+        far = np.argsort(-diff)[: min(3, len(D))]
+        return np.median(D[far], axis=0) > tau
+    diff = np.sum(tau < D, axis=1) / len(ref_pts)  # NaN (no evidence) compares False
     far = np.argsort(-diff)[: min(3, len(D))]
-    return np.median(D[far], axis=0) > tau
+    with np.errstate(invalid="ignore"):
+        return _nanmedian(D[far]) > tau
 
 
 def _moving_mask_joint(
@@ -1241,11 +1312,14 @@ def _moving_mask_joint(
     voxel: float,
     n_test: int = 4,
     sight: tuple | None = None,
+    views: list[DepthView | None] | None = None,
 ) -> NDArray:
     """Reference points the joint's motion explains better than staying static (median over the
     frames whose states differ most from the reference's), by half a voxel. ``sight``: (normals
     of ``ref_pts``, per-frame eyes, thickness): moved points are placed as :func:`_as_seen`
-    says (points seen edge-on are not moved)."""
+    says (points seen edge-on are not moved). ``views`` (one :class:`DepthView` or None per
+    frame): the static distances are :func:`_sighted`, and a moved point whose place a frame
+    does not see is no evidence in that frame; a point without evidence is not moving."""
     cand = [
         k for k in range(len(frames)) if frames[k] is not None and k != ref and np.isfinite(s[k])
     ]
@@ -1263,7 +1337,13 @@ def _moving_mask_joint(
             if keep is not None:
                 m[keep] = seen
         d_mv.append(frames[k].tree.query(m, k=1)[0])
-    return np.median(d_st, axis=0) - np.median(d_mv, axis=0) > 0.5 * voxel
+        if views is not None and views[k] is not None:
+            d_st[-1] = _sighted(d_st[-1], views[k], ref_pts, frames[k], 3.0 * voxel)
+            d_mv[-1][hidden_mask(views[k], m)] = np.nan
+    if views is None:
+        return np.median(d_st, axis=0) - np.median(d_mv, axis=0) > 0.5 * voxel
+    with np.errstate(invalid="ignore"):
+        return _nanmedian(np.asarray(d_st)) - _nanmedian(np.asarray(d_mv)) > 0.5 * voxel
 
 
 def _second_reference(
@@ -1640,16 +1720,24 @@ def _refine_chain(
     return out, np.column_stack([s0, s_rest])
 
 
-def _trials(joints, cl, fs_in, n_trials, agree_deg, return_info, kw, random_state):
+def _trials(joints, cl, fs_in, n_trials, agree_deg, return_info, kw, random_state, share=1.0):
     """:func:`refine_joints_from_clouds` with ``n_trials`` random states (``random_state + i``):
     the result of the trial whose axes lie nearest the others' (the medoid), when every trial
-    refined the same joint types with axes within ``agree_deg``; else nothing refined."""
+    refined the same joint types with axes within ``agree_deg``; else nothing refined. The
+    trials after the first refine on ``share`` of the moving points (``point_share``)."""
     runs = []
     for i in range(n_trials):
         rs = None if random_state is None else int(random_state) + i
         runs.append(
             refine_joints_from_clouds(
-                joints, cl, fs_in, random_state=rs, return_info=True, n_trials=1, **kw
+                joints,
+                cl,
+                fs_in,
+                random_state=rs,
+                return_info=True,
+                n_trials=1,
+                **kw,
+                point_share=1.0 if i == 0 else share,
             )
         )
     infos = [r[2] for r in runs]
@@ -1707,6 +1795,9 @@ def refine_joints_from_clouds(
     retrack: bool = True,
     n_trials: int = 1,
     agree_deg: float = TRIAL_AGREE_DEG,
+    views: list[DepthView | None] | None = None,
+    point_share: float = 1.0,
+    trial_share: float = 1.0,
 ) -> tuple[list[Joint], NDArray[np.float64]] | tuple[list[Joint], NDArray[np.float64], RefineInfo]:
     """Refine a coarse (node-trace) joint on the per-frame object clouds.
 
@@ -1785,6 +1876,21 @@ def refine_joints_from_clouds(
         failed ones scatter by 20 to 90 degrees. Costs ``n_trials`` times the time.
     agree_deg : float
         See ``n_trials`` (``TRIAL_AGREE_DEG``).
+    views : list of DepthView or None, length n_frames, optional
+        Each frame's whole depth image and camera pose (:class:`.visibility.DepthView`; None for
+        a frame without one). With them, which reference points move is decided on what each
+        frame's camera sees (:func:`_sighted`): a point that the arm hides is no evidence of
+        motion, nor one that the depth image shows in place though the segmentation dropped it
+        from the object cloud (stage 1 and the moving points' re-choices). Not used by the chain
+        refinement (its child levels see clouds with the root's motion undone). See the module
+        docstring for what they changed.
+    point_share : float
+        Share of the moving points refined on (a random subsample) when fewer than
+        ``max_points`` move, in (0, 1].
+    trial_share : float
+        ``point_share`` of the trials after the first (``n_trials``), in (0, 1]; with a small
+        link pass ``TRIAL_SHARE``, or the trials repeat one computation and their agreement
+        tests nothing (module docstring).
 
     Returns
     -------
@@ -1826,6 +1932,25 @@ def refine_joints_from_clouds(
                 f"{np.shape(view_point)}; pass the camera position T_cam2world[:3, 3]"
             )
         eyes = vp
+    for name, share in (("point_share", point_share), ("trial_share", trial_share)):
+        if not (isinstance(share, (int, float)) and 0.0 < share <= 1.0):
+            raise KinematicsError(f"Expected {name} in (0, 1], got {share!r}")
+    if views is not None:
+        if not isinstance(views, (list, tuple)) or len(views) != K:
+            got = f"length {len(views)}" if hasattr(views, "__len__") else "no length"
+            raise KinematicsError(
+                f"Expected views as a list of {K} DepthView (or None), one per cloud, got "
+                f"{type(views).__name__} of {got}; pass one entry per cloud, None where a frame "
+                "has no depth image"
+            )
+        bad = [i for i, v in enumerate(views) if v is not None and not isinstance(v, DepthView)]
+        if bad:
+            raise KinematicsError(
+                f"Expected views[{bad[0]}] to be a DepthView or None, got "
+                f"{type(views[bad[0]]).__name__}; wrap the depth image with "
+                "artimodel.kinematics.DepthView(depth, intrinsics, T_cam2world)"
+            )
+        views = list(views)
     info = RefineInfo(poses=np.full((K, 4, 4), np.nan))
 
     no_coarse = n_j == 0
@@ -1854,8 +1979,10 @@ def refine_joints_from_clouds(
                 view_point=eyes,
                 chain_fallback=chain_fallback,
                 retrack=retrack,
+                views=views,
             ),
             random_state,
+            trial_share,
         )
     if no_coarse:
         # no coarse joint: stages 1 and 2 do not need one; the type comes from the tracking
@@ -1958,11 +2085,11 @@ def refine_joints_from_clouds(
     ref_pts = _reference_points(frames[ref], rng, max_points)
 
     # --- stage 1: moving points without a joint -----------------------------------------------
-    mov = _moving_mask_free(ref_pts, frames, ref, tau)
+    mov = _moving_mask_free(ref_pts, frames, ref, tau, views)
     if mov.sum() < max_points and len(frames[ref].pts) > len(ref_pts):
         # a small link on a large object: the moving points from a larger pool (REF_POOL_MAX)
         ref_pts = _reference_points(frames[ref], rng, max_points, REF_POOL_MAX)
-        mov = _moving_mask_free(ref_pts, frames, ref, tau)
+        mov = _moving_mask_free(ref_pts, frames, ref, tau, views)
     if mov.sum() < 10:
         info.reason = f"only {int(mov.sum())} reference points move (need 10)"
         return done(joints, fs_in)
@@ -1975,6 +2102,8 @@ def refine_joints_from_clouds(
         idx = np.flatnonzero(mask)
         if len(idx) > n_max:
             idx = gen.choice(idx, n_max, replace=False)
+        elif point_share < 1.0 and len(idx) >= 20:
+            idx = np.sort(gen.choice(idx, int(point_share * len(idx)), replace=False))
         return pool[idx]
 
     src = pick(mov)
@@ -2063,7 +2192,7 @@ def refine_joints_from_clouds(
         # arm hides, or that the segmentation drops once the arm cuts them off) are no moving
         # points; tracked with the link they held it back (CabinetTall_46236 door: 873 of the
         # 1308 first moving points, the tracked axis 8 degrees off)
-        mov1 = _moving_mask_joint(jtype, a, o, s, ref_pts, frames, ref, voxel)
+        mov1 = _moving_mask_joint(jtype, a, o, s, ref_pts, frames, ref, voxel, views=views)
         if mov1.sum() < 10:
             info.reason = (
                 f"the tracked motion explains only {int(mov1.sum())} of the {int(mov.sum())} "
@@ -2146,7 +2275,9 @@ def refine_joints_from_clouds(
             jtype, a, o, s, src, targets, ref, voxel, radii[2:], sn, eyes, thick, second
         )
         sight_ref = None if eyes is None else (src_normals(pool), eyes, thick)
-        mov2 = _moving_mask_joint(jtype, a, o, s, pool, frames, ref, voxel, sight=sight_ref)
+        mov2 = _moving_mask_joint(
+            jtype, a, o, s, pool, frames, ref, voxel, sight=sight_ref, views=views
+        )
         if mov2.sum() >= 10:
             src = pick(mov2, n_src, pool, gen)
             static2 = _static_points(frames[ref].pts, pool, mov2)

@@ -576,7 +576,19 @@ def object_cloud_organised(
             on_pts = np.take(V, on_idx, axis=0)
         extent = _patch_extent(on_pts, max(0.05, 2 * params.cluster_tolerance_m), normal, reach=s)
         horizontal = abs(float(normal @ up)) >= cos_up
-        reason = _background_reason(extent, horizontal, on_plane, signed, normal @ up, params, Wt)
+        reason = _background_reason(
+            extent,
+            horizontal,
+            on_plane,
+            signed,
+            normal @ up,
+            params,
+            Wt,
+            plane=(normal, off),
+            view_point=vp,
+            scene=P,
+            scene_weights=w,
+        )
         removed = bool(reason)
         if removed:
             if kern is not None:
@@ -601,8 +613,8 @@ def object_cloud_organised(
     if len(cur) == 0:
         raise VisionError(
             f"No points left after removing {sum(p.removed for p in planes)} background plane(s); "
-            "the object may lie in a background plane: raise background_extent_m or lower "
-            "plane_distance_m"
+            "the object may lie in a background plane: raise background_extent_m (and "
+            "backdrop_extent_m) or lower plane_distance_m"
         )
     # --- clustering on the image grid --------------------------------------------------------
     alive = np.zeros(n_s, dtype=bool)

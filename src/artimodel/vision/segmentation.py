@@ -4,9 +4,49 @@
     clustering -> object cloud
 
 Background planes (floor, wall, table) are found by RANSAC one after the other; a plane is
-*background* when its largest connected patch is wider than ``background_extent_m`` (the object is
-smaller than that) or when it is a horizontal supporting plane under the rest of the cloud. A large
-plane that is neither (the car door itself) is kept and excluded from the next RANSAC rounds.
+*background* when
+
+- its largest connected patch is wider than ``background_extent_m`` (2 m: the object is smaller
+  than that);
+- or it is a horizontal supporting plane: more than 90 % of the other points left lie above it
+  (when it holds every point left, more than 90 % of the frame's points off it: the floor left
+  alone once the wall is gone, which used to become the object in the points path while the
+  image path found none);
+- or it is a *backdrop*: not horizontal, its patch wider than ``backdrop_extent_m`` (1.2 m), and
+  more than 90 % of the frame's points off its plane (every voxel / sample of the frame, the
+  planes removed before and the robot included; weighted as the supporting-plane rule weighs)
+  lie on the camera's side of it. It needs the camera position: the image path always has it,
+  the points path only with ``view_point`` (the pipeline passes it; without it the rule is
+  skipped).
+
+A plane that is none of these (the car door itself) is kept and excluded from the next RANSAC
+rounds.
+
+*Why the backdrop rule.* How much of a wall the camera sees depends on the view: a camera low and
+to the side of the simulated tap (1.0 m high, 0.8 m from it, the wall 0.35 m behind it) sees a
+sliver of wall along the floor 1.54 to 1.98 m wide (63 frames of three recordings; the width
+jumps with whether its thin end connects), so the width rule kept the wall and the object cloud
+was 71-86k wall points, with no error; with the rule it is the tap (9.5-10.6k points, >= 99.7 %
+of them the tap's in every frame, both paths). A wall is a backdrop: nothing is seen behind it
+(share in front 1.000 for all 126 of those walls, both paths). An object's panel is not: the
+wall and floor are seen around it, behind its plane (share in front at most 0.61 over the 732
+planes whose inliers are mostly the object, 0.54 for the 47 of them wider than 1.2 m: both paths
+on the 360 cached frames of /tmp/eval_vision_sim, frames 0/10/20 of the 36 standard recordings
+and nine tap recordings). The share is taken over the whole frame because among the points
+*left* once the wall is gone a closed car door has little but its handle in front of it (0.07
+to 1.00 of the points left on the camera's side: that share cannot tell it from a wall). The
+width guard: the objects' panels are at most 1.0 m wide (the car door; the cabinet door 0.5 x
+0.7 m, the dishwasher door 0.6 m, the PartNet-Mobility objects scaled to 0.8 m), so a narrower
+plane is never a backdrop, and 1.2 m lies 0.34 m under the narrowest wall sliver measured; the
+car door's planes measure up to 1.37 m with the strips of floor and wall they cut, and are kept
+by the share. The rule also removes 15 of the 63 second layers of an already removed wall seen
+(share >= 0.90; the others, with that wall behind them, stay kept as before), which changes
+none of the 360 frames' object pixels (``benchmarks/bench_skeleton.py --agreement
+/tmp/eval_vision_sim --reference PICKLE``: 360/360 bit for bit) nor the object point count of
+any of 180 frames of the standard recordings in either path. Not caught: a wall seen narrower
+than 1.2 m (a door hiding most of it at close range) is kept as before.
+(tests/vision/test_vision_backdrop.py: a synthetic side view of a tube before a wall, a 1.4 m
+door with only its handle in front once the wall is gone, a door hiding most of the wall.)
 
 The robot self-filter (:mod:`artimodel.vision.robot_filter`) decides point by point (not voxel by
 voxel: a 1 cm voxel at the grasp holds arm and object points); a voxel counts as the robot's for
@@ -94,6 +134,12 @@ class SegmentationParams:
         ... and at least this many points.
     background_extent_m : float
         A plane whose largest connected patch is wider than this is background [m].
+    backdrop_extent_m : float
+        A non-horizontal plane whose largest connected patch is wider than this is background
+        when more than 90 % of the frame's points off it lie on the camera's side of it (a
+        backdrop: the wall behind the object, however little of it the camera sees; see the
+        module docstring) [m]. Needs the camera position (``view_point``; the image path always
+        has it). A value >= ``background_extent_m`` turns the rule off.
     up : tuple of 3 floats
         World "up" (gravity opposite); a plane with normal within ``up_angle_deg`` of it that lies
         below most remaining points is a supporting plane (floor, table) and removed.
@@ -123,6 +169,7 @@ class SegmentationParams:
     min_plane_fraction: float = 0.05
     min_plane_points: int = 200
     background_extent_m: float = 2.0
+    backdrop_extent_m: float = 1.2
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
     up_angle_deg: float = 15.0
     max_planes: int = 6
@@ -135,7 +182,13 @@ class SegmentationParams:
     random_state: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("voxel_m", "plane_distance_m", "background_extent_m", "cluster_tolerance_m"):
+        for name in (
+            "voxel_m",
+            "plane_distance_m",
+            "background_extent_m",
+            "backdrop_extent_m",
+            "cluster_tolerance_m",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0):
                 raise InputError(f"Expected a positive {name} [m], got {v!r}")
@@ -505,6 +558,11 @@ def _kernels():
     return _org.get_kernels() if _org.USE_NUMBA else None
 
 
+#: Share of the points (by weight) that must lie on one side of a plane: above a supporting
+#: plane (of the points left), on the camera's side of a backdrop (of the whole frame).
+SIDE_FRACTION = 0.9
+
+
 @single_blas_thread
 def _background_reason(
     extent: float,
@@ -514,29 +572,95 @@ def _background_reason(
     up_component: float,
     params: SegmentationParams,
     weights: NDArray[np.float64] | None = None,
+    plane: tuple[NDArray[np.float64], float] | None = None,
+    view_point: NDArray[np.float64] | None = None,
+    scene: NDArray[np.float64] | None = None,
+    scene_weights: NDArray[np.float64] | None = None,
 ) -> str:
-    """Why a fitted plane is background ("" when it is kept): its patch is wider than
-    ``background_extent_m`` (floor, wall), or it is horizontal with more than 90 % of the other
-    points (by ``weights``, shape (n,), when given) above it (the supporting table top).
+    """Why a fitted plane is background ("" when it is kept).
+
+    Its patch is wider than ``background_extent_m`` (floor, wall); or it is horizontal with more
+    than ``SIDE_FRACTION`` (90 %) of the other points left (by ``weights`` when given) above it
+    (the supporting table top; when it holds every point left, of the frame's points off it:
+    the floor left alone once the wall is gone is not the object); or it is a *backdrop*: not
+    horizontal, its patch wider than ``backdrop_extent_m`` and more than 90 % of the frame's
+    points off it (all of ``scene``, by ``scene_weights``: also the planes removed before and
+    the robot) on the camera's side of it (see the module docstring). The backdrop rule needs
+    ``plane``, ``view_point`` and ``scene`` (it is skipped without them, and when the camera
+    is within ``plane_distance_m`` of the plane).
 
     Parameters
     ----------
     on_plane : ndarray, shape (n,), bool
     signed : ndarray, shape (n,)
-        Signed distances of the points to the plane.
+        Signed distances of the points left to the plane.
     up_component : float
         The plane normal's component along ``up``.
+    weights : ndarray, shape (n,), optional
+    plane : (ndarray, shape (3,), float), optional
+        The plane's unit normal and offset (n . x + d = 0; the convention of ``signed``).
+    view_point : ndarray, shape (3,), optional
+        Camera position [m].
+    scene : ndarray, shape (n_all, 3), optional
+        Every point (voxel, sample) of the frame.
+    scene_weights : ndarray, shape (n_all,), optional
     """
     if extent > params.background_extent_m:
         return f"patch {extent:.2f} m wide > background_extent_m"
-    if horizontal and not on_plane.all():
-        off_plane = ~on_plane
-        sg = np.compress(off_plane, signed)
-        above = (sg if up_component > 0 else -sg) > 0
-        w = None if weights is None else np.compress(off_plane, weights)
-        if np.average(above, weights=w) > 0.9:
-            return "horizontal supporting plane"
+    have_scene = plane is not None and scene is not None and len(scene) > 0
+    if horizontal:
+        if not on_plane.all():
+            off_plane = ~on_plane
+            sg = np.compress(off_plane, signed)
+            above = (sg if up_component > 0 else -sg) > 0
+            w = None if weights is None else np.compress(off_plane, weights)
+            if np.average(above, weights=w) > SIDE_FRACTION:
+                return "horizontal supporting plane"
+        elif have_scene:  # nothing else left: the frame decides (the planes removed before)
+            share = _side_share(scene, scene_weights, *plane, up_component, params)
+            if share is not None and share > SIDE_FRACTION:
+                return "horizontal supporting plane (nothing else left)"
+        return ""
+    if not have_scene or view_point is None or extent <= params.backdrop_extent_m:
+        return ""
+    normal, off = plane
+    cam = float(np.dot(view_point, normal) + off)
+    if abs(cam) <= params.plane_distance_m:
+        return ""
+    share = _side_share(scene, scene_weights, normal, off, cam, params)
+    if share is not None and share > SIDE_FRACTION:
+        return (
+            f"backdrop: patch {extent:.2f} m wide > backdrop_extent_m, {100 * share:.1f} % of "
+            "the frame in front of it"
+        )
     return ""
+
+
+def _side_share(
+    points: NDArray[np.float64],
+    weights: NDArray[np.float64] | None,
+    normal: NDArray[np.float64],
+    offset: float,
+    side: float,
+    params: SegmentationParams,
+) -> float | None:
+    """Share (by ``weights``) of the points farther than ``plane_distance_m`` from the plane
+    n . x + d = 0 that lie on the side of the sign of ``side``; None when there are none.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+    weights : ndarray, shape (n,), optional
+    """
+    sd = points @ normal
+    sd += offset
+    if side < 0:
+        sd = -sd
+    off_plane = np.abs(sd) > params.plane_distance_m
+    if not off_plane.any():
+        return None
+    w = None if weights is None else np.compress(off_plane, weights)
+    return float(np.average(np.compress(off_plane, sd) > 0, weights=w))
 
 
 def _join_occluded_pieces(
@@ -669,7 +793,17 @@ def object_cloud_from_points(
             on_idx = on_idx[rng.choice(len(on_idx), 15000, replace=False)]
         extent = _patch_extent(V[on_idx], max(0.05, 2 * params.cluster_tolerance_m), normal)
         horizontal = abs(float(normal @ up)) >= cos_up
-        reason = _background_reason(extent, horizontal, on_plane, signed, normal @ up, params)
+        reason = _background_reason(
+            extent,
+            horizontal,
+            on_plane,
+            signed,
+            normal @ up,
+            params,
+            plane=(normal, off),
+            view_point=vp,
+            scene=vox,
+        )
         removed = bool(reason)
         if removed:
             keep_c = ~on_plane
@@ -689,8 +823,8 @@ def object_cloud_from_points(
     if not alive.any():
         raise VisionError(
             f"No points left after removing {sum(p.removed for p in planes)} background plane(s); "
-            "the object may lie in a background plane: raise background_extent_m or lower "
-            "plane_distance_m"
+            "the object may lie in a background plane: raise background_extent_m (and "
+            "backdrop_extent_m) or lower plane_distance_m"
         )
     # Euclidean clustering of the voxels (on a grid of cluster_tolerance_m / 2). The robot's
     # voxels take part as bridges (the arm in front of the object cuts it into pieces) and are
