@@ -872,7 +872,8 @@ def test_views_keep_a_hidden_or_dropped_body_out_of_the_moving_points(arm, drop)
         )
         for v in (None, views)
     ]
-    # measured on seeds 0-2: box points of stage 1 643-880 -> 0-2, of the re-choice 21-22 -> 2-3;
+    # measured on seeds 0-2 (one-off /tmp/lead9/t/masks.py): box points of stage 1 643-880 -> 0-2,
+    # of the re-choice 21-22 -> 2-3;
     # the lever's 51-60 of 72 kept
     for (without, with_views), n_box in ((free, 500), (joint, 15)):
         assert (without & ~lever).sum() > n_box

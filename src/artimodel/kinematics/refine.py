@@ -183,11 +183,11 @@ margin ``HIDE_MARGIN_M``) decide stage 1 and the moving points' re-choices. Fauc
 0-2, its rest frame (the arm parked) the reference, moving reference points of stage 1 by
 ground-truth label (one-off ``/tmp/lead9/stage1.py``): body 800-831 and lever 9-24 without the
 images, body 0 and lever 278-283 with them. A synthetic lever on a box whose front an arm-like
-plate hides, or the segmentation drops, in the frames that differ most (tests, seeds 0-2): box
-points of stage 1 643-880 -> 0-2, of the re-choice with the true joint 21-22 -> 2-3, the
-lever's kept. The pipeline asks for them only where the clouds alone show no moving part
-(``artimodel.pipeline._joint_from_clouds``: in every search they moved joints found without
-them).
+plate hides, or the segmentation drops, in the frames that differ most (seeds 0-2, one-off
+``/tmp/lead9/t/masks.py``; the tests assert seed 0): box points of stage 1 643-880 -> 0-2, of
+the re-choice with the true joint 21-22 -> 2-3, the lever's kept. The pipeline asks for them
+only where the clouds alone show no moving part (``artimodel.pipeline._joint_from_clouds``: in
+every search they moved joints found without them).
 
 *The trials of a small link* (``trial_share``, ``TRIAL_SHARE``). When fewer than ``max_points``
 points move, the subsample of ``max_points`` takes all of them, and trials that differ only in
@@ -1291,14 +1291,9 @@ def _moving_mask_free(
     if not D:
         return np.zeros(len(ref_pts), bool)
     D = np.asarray(D)
-    if views is None:
-        diff = (tau < D).mean(axis=1)
-        far = np.argsort(-diff)[: min(3, len(D))]
-        return np.median(D[far], axis=0) > tau
-    diff = np.sum(tau < D, axis=1) / len(ref_pts)  # NaN (no evidence) compares False
+    diff = (tau < D).mean(axis=1)  # NaN (no evidence) compares False
     far = np.argsort(-diff)[: min(3, len(D))]
-    with np.errstate(invalid="ignore"):
-        return _nanmedian(D[far]) > tau
+    return (np.median(D[far], axis=0) if views is None else _nanmedian(D[far])) > tau
 
 
 def _moving_mask_joint(
@@ -1340,10 +1335,8 @@ def _moving_mask_joint(
         if views is not None and views[k] is not None:
             d_st[-1] = _sighted(d_st[-1], views[k], ref_pts, frames[k], 3.0 * voxel)
             d_mv[-1][hidden_mask(views[k], m)] = np.nan
-    if views is None:
-        return np.median(d_st, axis=0) - np.median(d_mv, axis=0) > 0.5 * voxel
-    with np.errstate(invalid="ignore"):
-        return _nanmedian(np.asarray(d_st)) - _nanmedian(np.asarray(d_mv)) > 0.5 * voxel
+    med = (lambda D: np.median(D, axis=0)) if views is None else _nanmedian
+    return med(np.asarray(d_st)) - med(np.asarray(d_mv)) > 0.5 * voxel
 
 
 def _second_reference(
