@@ -338,7 +338,8 @@ def _joint_from_clouds(
     recordings: CabinetTall_46236 door seed 0 0.06 -> 1.00 deg, its drawer seeds 0-1 found ->
     refused, Microwave_7236 seed 2 0.41 -> 0.65 deg, car door seed 2 0.04 -> 0.41 deg). As the
     second search: Faucet_148 seeds 0-2 refused -> 0.80, 1.22, 1.94 deg (axis position 0.7, 2.4,
-    0.5 mm); the tap's seeds stay refused (one-off ``/tmp/lead9/abl.py``).
+    0.5 mm) with the trials' medoid, 0.56, 1.05, 1.76 deg (1.0, 1.3, 0.8 mm) with their mean axis
+    (standard evaluation); the tap's seeds stay refused (one-off ``/tmp/lead9/abl.py``).
     """
     from .kinematics import refine_joints_from_clouds
     from .kinematics.refine import TRIAL_SHARE
@@ -441,7 +442,8 @@ def _refine_trace_joints(
     ``trace_analysis`` (joints, frame_states), ``vision_joint_count`` and notes. Returns whether
     the joint was also sought on the clouds alone (:func:`_joint_from_clouds`).
 
-    A single joint is refined on ``CLOUD_TRIALS`` random subsamples that must agree; measured on
+    A single joint is refined on ``CLOUD_TRIALS`` random subsamples that must agree (the joint
+    has the mean of their axes: ``kinematics.refine._mean_joint``); measured on
     the standard evaluation's recordings, the joints they refused were 26 to 82 deg off (tap,
     Faucet_148: the hand hides the lever), those they kept 0.01 to 0.39 deg off with the trials
     within 0.5 deg of each other. A chain is refined once. The clouds overrule the traces where

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -910,3 +911,28 @@ def test_trials_after_the_first_use_a_share_of_the_moving_points(monkeypatch):
     shares.clear()
     refine_mod._trials([], clouds, None, 3, 5.0, True, {}, 0, refine_mod.TRIAL_SHARE)
     assert shares == [1.0, refine_mod.TRIAL_SHARE, refine_mod.TRIAL_SHARE]
+
+
+def test_agreeing_trials_give_their_mean_axis():
+    """Three trials' axes 1 degree about z (one of them given the other way round): the joint
+    has their mean, z, through the mean of their origins at the medoid's reference point's
+    height; states and limits stay the medoid's."""
+    from artimodel.kinematics.refine import _mean_joint
+
+    tilt = math.radians(1.0)
+    dirs = [(math.cos(p), math.sin(p)) for p in (0.0, 2 * math.pi / 3, 4 * math.pi / 3)]
+    axes = [np.array([math.sin(tilt) * c, math.sin(tilt) * s, math.cos(tilt)]) for c, s in dirs]
+    axes[2] = -axes[2]
+    origins = [np.array([0.5 + 0.002 * i, 0.2, 0.1 * i]) for i in range(3)]
+    trials = [
+        Joint(JointType.REVOLUTE, a, o, -0.1, 1.2, "lever", reference_point=[0.6, 0.2, 0.3])
+        for a, o in zip(axes, origins, strict=True)
+    ]
+    out = _mean_joint(trials[0], trials)
+    assert math.degrees(math.acos(min(1.0, out.axis @ [0.0, 0.0, 1.0]))) < 1e-9
+    np.testing.assert_allclose(out.origin, [0.502, 0.2, 0.3], atol=1e-12)
+    assert (out.lower, out.upper, out.name) == (-0.1, 1.2, "lever")
+    slides = [dataclasses.replace(t, type=JointType.PRISMATIC) for t in trials]
+    out = _mean_joint(slides[1], slides)
+    np.testing.assert_allclose(out.axis, [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(out.origin, slides[1].origin)

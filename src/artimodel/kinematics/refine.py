@@ -1713,11 +1713,41 @@ def _refine_chain(
     return out, np.column_stack([s0, s_rest])
 
 
+def _mean_joint(medoid: Joint, trials: list[Joint]) -> Joint:
+    """``medoid`` (one of ``trials``, the same joint refined on other random subsamples, axes
+    within ``agree_deg`` of each other) with the mean of the trials' axes (each turned to the
+    medoid's sense); a revolute joint's origin is the mean of the trials' origins, moved along
+    the axis to the point nearest the medoid's reference point. States and limits stay the
+    medoid's: the axes differ by a degree or two, which changes an angle about them or a travel
+    along them by a small fraction of that.
+
+    The trials' errors are partly independent (other subsamples of the moving points), and
+    their mean uses all of them where the medoid keeps one. Measured against the medoid:
+
+    - Faucet_148, the second search on seeds 0-8: axis error median 0.80 -> 0.56 deg, mean
+      0.87 -> 0.71 deg, lower on 7 of the 9 (one-off ``/tmp/lead10/ens.py``);
+    - the standard evaluation's 33 sets of agreeing trials: lower on 22, higher on 11, mean
+      error 0.42 -> 0.37 deg (one-off ``/tmp/lead10/tri.py``, ``est.py``). The vision axis
+      median fell for 7 of the 8 objects with a vision-only joint; it rose for the
+      CabinetTall_46236 door, 0.50 -> 0.57 deg, whose seed 2 has one trial 3.4 deg off
+      (0.72, 3.35, 0.52 deg: the mean 1.18). The trials' geometric median was lower on only
+      13 and the componentwise median on 12."""
+    axes = np.array([t.axis * (1.0 if float(t.axis @ medoid.axis) >= 0 else -1.0) for t in trials])
+    a = axes.mean(axis=0)
+    a = a / np.linalg.norm(a)
+    if medoid.type is not JointType.REVOLUTE:
+        return dataclasses.replace(medoid, axis=a)
+    o = np.mean([t.origin for t in trials], axis=0)
+    near = medoid.reference_point if medoid.reference_point is not None else medoid.origin
+    return dataclasses.replace(medoid, axis=a, origin=o + ((near - o) @ a) * a)
+
+
 def _trials(joints, cl, fs_in, n_trials, agree_deg, return_info, kw, random_state, share=1.0):
     """:func:`refine_joints_from_clouds` with ``n_trials`` random states (``random_state + i``):
-    the result of the trial whose axes lie nearest the others' (the medoid), when every trial
-    refined the same joint types with axes within ``agree_deg``; else nothing refined. The
-    trials after the first refine on ``share`` of the moving points (``point_share``)."""
+    when every trial refined the same joint types with axes within ``agree_deg``, the result of
+    the trial whose axes lie nearest the others' (the medoid) with the trials' mean axes
+    (:func:`_mean_joint`); else nothing refined. The trials after the first refine on ``share``
+    of the moving points (``point_share``)."""
     runs = []
     for i in range(n_trials):
         rs = None if random_state is None else int(random_state) + i
@@ -1759,6 +1789,7 @@ def _trials(joints, cl, fs_in, n_trials, agree_deg, return_info, kw, random_stat
             else:
                 best = int(np.argmin(ang.sum(axis=1)))
                 js, fs, chosen = runs[best]
+                js = [_mean_joint(m, [r[0][i] for r in runs]) for i, m in enumerate(js)]
                 out = dataclasses.replace(chosen, trials=infos)
                 out.axis_spread_deg = info.axis_spread_deg
                 return (js, fs, out) if return_info else (js, fs)
@@ -1860,9 +1891,9 @@ def refine_joints_from_clouds(
         nothing is refined ("no moving part"). False: the behaviour before.
     n_trials : int
         Refine this many times, with ``random_state + i`` (other random subsamples of the
-        moving points), and return the result of the trial whose axes lie nearest the others'
-        only when every trial refined the same joint types with axes within ``agree_deg`` of
-        each other; otherwise nothing is refined (``info.reason`` says why, ``info.trials``
+        moving points), and return the result of the trial whose axes lie nearest the others',
+        with the mean of the trials' axes (:func:`_mean_joint`), only when every trial refined
+        the same joint types with axes within ``agree_deg`` of each other; otherwise nothing is refined (``info.reason`` says why, ``info.trials``
         holds each trial's info, ``info.axis_spread_deg`` the largest angle between two trials'
         axes). A result that depends on the subsample is no result: measured on the standard
         evaluation's recordings, trials that found the joint agree within 0.1 to 2 degrees,
