@@ -1893,11 +1893,12 @@ def refine_joints_from_clouds(
         Refine this many times, with ``random_state + i`` (other random subsamples of the
         moving points), and return the result of the trial whose axes lie nearest the others',
         with the mean of the trials' axes (:func:`_mean_joint`), only when every trial refined
-        the same joint types with axes within ``agree_deg`` of each other; otherwise nothing is refined (``info.reason`` says why, ``info.trials``
-        holds each trial's info, ``info.axis_spread_deg`` the largest angle between two trials'
-        axes). A result that depends on the subsample is no result: measured on the standard
-        evaluation's recordings, trials that found the joint agree within 0.1 to 2 degrees,
-        failed ones scatter by 20 to 90 degrees. Costs ``n_trials`` times the time.
+        the same joint types with axes within ``agree_deg`` of each other; otherwise nothing
+        is refined (``info.reason`` says why, ``info.trials`` holds each trial's info,
+        ``info.axis_spread_deg`` the largest angle between two trials' axes). A result that depends
+        on the subsample is no result: measured on the standard evaluation's recordings, trials that
+        found the joint agree within 0.1 to 2 degrees, failed ones scatter by 20 to 90 degrees.
+        Costs ``n_trials`` times the time.
     agree_deg : float
         See ``n_trials`` (``TRIAL_AGREE_DEG``).
     views : list of DepthView or None, length n_frames, optional
