@@ -694,7 +694,7 @@ def test_trials_that_disagree_refuse(monkeypatch):
 
 
 def test_symmetric_normals_sum_agreeing_normals_whatever_their_sign():
-    from artimodel.kinematics.refine import SYM_AGREE_DEG, _symmetric_normals
+    from artimodel.kinematics.registration import SYM_AGREE_DEG, _symmetric_normals
 
     ref = np.array([[0.0, 0.0, 1.0]] * 3)
     t = math.radians(20.0)
@@ -724,7 +724,8 @@ def test_optimise_with_reference_normals_tilted_along_one_edge():
     from scipy.spatial import cKDTree
 
     from artimodel.geometry import voxel_downsample
-    from artimodel.kinematics.refine import _Frame, _normals, _optimise
+    from artimodel.kinematics.joint_optimisation import _optimise
+    from artimodel.kinematics.registration import _Frame, _normals
 
     errs = []
     for seed in range(4):
@@ -785,7 +786,9 @@ def test_optimise_with_a_second_reference_frame():
     from scipy.spatial import cKDTree
 
     from artimodel.geometry import voxel_downsample
-    from artimodel.kinematics.refine import SRC_NORMAL_K, _Frame, _normals, _optimise, _orient
+    from artimodel.kinematics.joint_optimisation import _optimise
+    from artimodel.kinematics.moving_points import SRC_NORMAL_K
+    from artimodel.kinematics.registration import _Frame, _normals, _orient
 
     states_deg = np.linspace(0.0, 50.0, 8)
     clouds, states, truth, eye = _thick_door_frames(seed=3, thick=0.02, states_deg=states_deg)
@@ -840,7 +843,7 @@ def _voxel_frames(clouds, voxel):
     from scipy.spatial import cKDTree
 
     from artimodel.geometry import voxel_downsample
-    from artimodel.kinematics.refine import _Frame, _normals
+    from artimodel.kinematics.registration import _Frame, _normals
 
     out = []
     for c in clouds:
@@ -858,7 +861,7 @@ def test_views_keep_a_hidden_or_dropped_body_out_of_the_moving_points(arm, drop)
     of the refinement's tests (stage 1, and the re-choice with a joint)."""
     from scipy.spatial import cKDTree
 
-    from artimodel.kinematics.refine import _moving_mask_free, _moving_mask_joint
+    from artimodel.kinematics.moving_points import _moving_mask_free, _moving_mask_joint
 
     clouds, views, _eye, states, truth, labels = _lever_views(0, arm=arm, drop=drop)
     voxel = 0.004
