@@ -932,10 +932,30 @@ def test_agreeing_trials_give_their_mean_axis():
         for a, o in zip(axes, origins, strict=True)
     ]
     out = _mean_joint(trials[0], trials)
-    assert math.degrees(math.acos(min(1.0, out.axis @ [0.0, 0.0, 1.0]))) < 1e-9
+    np.testing.assert_allclose(out.axis, [0.0, 0.0, 1.0], atol=1e-12)
     np.testing.assert_allclose(out.origin, [0.502, 0.2, 0.3], atol=1e-12)
     assert (out.lower, out.upper, out.name) == (-0.1, 1.2, "lever")
     slides = [dataclasses.replace(t, type=JointType.PRISMATIC) for t in trials]
     out = _mean_joint(slides[1], slides)
     np.testing.assert_allclose(out.axis, [0.0, 0.0, 1.0], atol=1e-12)
     np.testing.assert_allclose(out.origin, slides[1].origin)
+
+
+def test_trials_that_agree_return_their_mean_axis(monkeypatch):
+    """_trials hands the agreeing trials to _mean_joint: trials 1 degree about z (by random
+    state) give z, not the medoid's axis."""
+    import artimodel.kinematics.refine as refine_mod
+
+    clouds, _states, _truth = _tilted_door_frames(seed=2, n_frames=4)
+    tilt = math.radians(1.0)
+
+    def fake(joints, cl, fs=None, *, random_state=None, point_share=1.0, **kw):
+        p = 2 * math.pi * random_state / 3
+        a = [math.sin(tilt) * math.cos(p), math.sin(tilt) * math.sin(p), math.cos(tilt)]
+        j = Joint(JointType.REVOLUTE, a, [0.0, 0.0, 0.0], 0.0, 1.0, reference_point=[1, 0, 0])
+        return [j], np.zeros((len(cl), 1)), refine_mod.RefineInfo(refined=True)
+
+    monkeypatch.setattr(refine_mod, "refine_joints_from_clouds", fake)
+    js, _fs, info = refine_mod._trials([], clouds, None, 3, 5.0, True, {}, 0)
+    assert info.refined
+    np.testing.assert_allclose(js[0].axis, [0.0, 0.0, 1.0], atol=1e-12)

@@ -56,12 +56,12 @@ def _optimise(
     of the moved reference points to every frame, along ``src_nrm`` (the reference points'
     normals, moved with them) or else the frame's normals at the correspondences.
 
-    With ``eyes`` (camera position per frame, shape (n_frames, 3)) and ``src_nrm`` (oriented
-    towards the reference frame's camera), each frame sees each moved point as
-    :func:`_as_seen` says: points seen edge-on are left out, and points whose face has turned
-    away are matched to the face behind, ``thick`` farther, with ``thick`` optimised with the
-    joint (a door's front face registered onto its back face, one thickness away, biased the
-    axis position by 20 to 45 mm); with ``thick=None`` they are left out.
+    With ``eyes`` (camera position per frame, shape (n_frames, 3)) and ``src_nrm`` (oriented towards
+    the reference frame's camera), each frame sees each moved point as :func:`.link_faces._as_seen`
+    says: points seen edge-on are left out, and points whose face has turned away are matched to the
+    face behind, ``thick`` farther, with ``thick`` optimised with the joint (a door's front face
+    registered onto its back face, one thickness away, biased the axis position by 20 to 45 mm);
+    with ``thick=None`` they are left out.
 
     ``second``: (frame index ``r2``, points shape (n2, 3), normals shape (n2, 3) oriented
     towards ``eyes[r2]``), the moving points of a second reference frame (``SECOND_REF_SHARE``),

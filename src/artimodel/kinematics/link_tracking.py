@@ -151,7 +151,7 @@ def _local_states(
     the frames in ``predict`` (and unknown ones) the previous frame's state plus its last step.
     A local window, not a global grid: a frame that shows little of the link (a door seen edge-on)
     matches many states, and only continuity in time tells them apart. ``sight``: (normals of
-    ``src``, per-frame eyes, thickness) for :func:`_as_seen`, or None."""
+    ``src``, per-frame eyes, thickness) for :func:`.link_faces._as_seen`, or None."""
     s = s.copy()
     step = math.radians(0.5) if jtype is JointType.REVOLUTE else voxel / 4
     sub = src[:: max(1, len(src) // 150)]

@@ -127,7 +127,7 @@ def _moving_mask_free(
 ) -> NDArray:
     """Reference points far from the clouds of the frames that differ most (median of three).
 
-    With ``views`` (one :class:`DepthView` or None per frame) the distances are
+    With ``views`` (one :class:`.visibility.DepthView` or None per frame) the distances are
     :func:`_sighted`: a point counts in a frame only where its depth image sees the point's
     place empty; a point no frame of the three sees is not moving."""
     D = []
@@ -159,10 +159,11 @@ def _moving_mask_joint(
 ) -> NDArray:
     """Reference points the joint's motion explains better than staying static (median over the
     frames whose states differ most from the reference's), by half a voxel. ``sight``: (normals
-    of ``ref_pts``, per-frame eyes, thickness): moved points are placed as :func:`_as_seen`
-    says (points seen edge-on are not moved). ``views`` (one :class:`DepthView` or None per
-    frame): the static distances are :func:`_sighted`, and a moved point whose place a frame
-    does not see is no evidence in that frame; a point without evidence is not moving."""
+    of ``ref_pts``, per-frame eyes, thickness): moved points are placed as
+    :func:`.link_faces._as_seen` says (points seen edge-on are not moved). ``views`` (one
+    :class:`.visibility.DepthView` or None per frame): the static distances are
+    :func:`_sighted`, and a moved point whose place a frame does not see is no evidence in that
+    frame; a point without evidence is not moving."""
     cand = [
         k for k in range(len(frames)) if frames[k] is not None and k != ref and np.isfinite(s[k])
     ]

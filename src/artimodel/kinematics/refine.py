@@ -306,16 +306,16 @@ TRIAL_AGREE_DEG = 5.0
 TRIAL_SHARE = 0.7
 
 #: With the link's other face (``view_point``, and a frame sees it) the joint optimisation also
-#: moves the moving points of a second reference frame to every other frame, the reference
-#: frame included (:func:`_second_reference`), this share of ``max_points`` of them. Why: a
-#: door's reference frame is its closed one, which sees only faces parallel to the door (its
-#: front, the handle's front); their point-to-plane distances see a shift d of the axis only
-#: through the plane offsets (n(t) - n(0)) . d, and with the thickness a free parameter the
-#: frames that see the back face say little about d: along the direction that the front-face
-#: frames leave free (near the closed door's normal) axis point and thickness trade off (the
-#: cabinet door: module docstring). A frame opened part way sees faces across the door (its
-#: free edge, the handle's sides), whose distances see the axis's in-plane shift (R(t) - I) d
-#: in the other frames. Measured in the module docstring.
+#: moves the moving points of a second reference frame to every other frame, the reference frame
+#: included (:func:`.moving_points._second_reference`), this share of ``max_points`` of them. Why: a
+#: door's reference frame is its closed one, which sees only faces parallel to the door (its front,
+#: the handle's front); their point-to-plane distances see a shift d of the axis only through the
+#: plane offsets (n(t) - n(0)) . d, and with the thickness a free parameter the frames that see the
+#: back face say little about d: along the direction that the front-face frames leave free (near the
+#: closed door's normal) axis point and thickness trade off (the cabinet door: module docstring). A
+#: frame opened part way sees faces across the door (its free edge, the handle's sides), whose
+#: distances see the axis's in-plane shift (R(t) - I) d in the other frames. Measured in the module
+#: docstring.
 SECOND_REF_SHARE = 0.5
 
 #: The second reference frame is the one farthest in state from the reference of those that see
@@ -804,11 +804,11 @@ def refine_joints_from_clouds(
     agree_deg : float
         See ``n_trials`` (``TRIAL_AGREE_DEG``).
     views : list of DepthView or None, length n_frames, optional
-        Each frame's whole depth image and camera pose (:class:`.visibility.DepthView`; None for
-        a frame without one). With them, which reference points move is decided on what each
-        frame's camera sees (:func:`_sighted`): a point that the arm hides is no evidence of
-        motion, nor one that the depth image shows in place though the segmentation dropped it
-        from the object cloud (stage 1 and the moving points' re-choices). Not used by the chain
+        Each frame's whole depth image and camera pose (:class:`.visibility.DepthView`; None for a
+        frame without one). With them, which reference points move is decided on what each frame's
+        camera sees (:func:`.moving_points._sighted`): a point that the arm hides is no evidence of
+        motion, nor one that the depth image shows in place though the segmentation dropped it from
+        the object cloud (stage 1 and the moving points' re-choices). Not used by the chain
         refinement (its child levels see clouds with the root's motion undone). See the module
         docstring for what they changed.
     point_share : float
@@ -1169,9 +1169,10 @@ def refine_joints_from_clouds(
             )
 
         def second_ref(a, o, s, targets, thick):
-            """The second reference frame's points for :func:`_optimise` (``SECOND_REF_SHARE``),
-            chosen among the frames that see the reference's moving points directly; None
-            without the view point, for a slide, or when no frame qualifies."""
+            """The second reference frame's points for :func:`.joint_optimisation._optimise`
+            (``SECOND_REF_SHARE``), chosen among the frames that see the reference's moving
+            points directly; None without the view point, for a slide, or when no frame
+            qualifies."""
             if eyes is None or not rev or SECOND_REF_SHARE <= 0:
                 return None
 
