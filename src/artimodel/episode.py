@@ -50,11 +50,13 @@ def observe_sim_frame(
     urdf: str | os.PathLike[str] | None = None,
     joint: str | None = None,
     grasp: bool = True,
+    camera: str = "framed",
 ):
     """Render one simulated frame and return its world points and the arm's pose for the filter.
 
     The arm holds the handle, or with ``grasp=False`` waits parked out of the camera's view of
-    the object (:func:`artimodel.sim.render_frame`).
+    the object (:func:`artimodel.sim.render_frame`); ``camera`` is the recording's placement
+    (:func:`artimodel.sim.place_camera`).
 
     Returns
     -------
@@ -68,7 +70,14 @@ def observe_sim_frame(
     from .vision import RobotPose
 
     depth, intr, T, _mask, q = render_frame(
-        object_name, states, seed=seed, noise=noise, urdf=urdf, joint=joint, grasp=grasp
+        object_name,
+        states,
+        seed=seed,
+        noise=noise,
+        urdf=urdf,
+        joint=joint,
+        grasp=grasp,
+        camera=camera,
     )
     pts, _ = points_from_depth(depth, intr, T)
     return pts, RobotPose.from_meta(robot_meta(), q), depth, intr, T

@@ -153,6 +153,7 @@ class Case:
     noise: str = "kinect"
     urdf: str | None = None
     joint: str | None = None
+    camera: str = "framed"
 
     @property
     def label(self) -> str:
@@ -193,19 +194,27 @@ def _partnet_root() -> Path:
     return Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "partnet-mobility"
 
 
-def suite_cases(suite: str, data_root: str | os.PathLike[str] | None = None) -> list[Case]:
+def suite_cases(
+    suite: str, data_root: str | os.PathLike[str] | None = None, camera: str = "framed"
+) -> list[Case]:
     """The cases of a suite (standard: every built-in object, the PartNet-Mobility objects of
     ``data_root`` (default ../shared/data/partnet-mobility) when present, several seeds and noise
-    levels)."""
+    levels), each recorded with the ``camera`` placement (``artimodel.sim.place_camera``)."""
     from .errors import InputError
     from .sim import BUILTIN_OBJECTS
+    from .sim.recorder import CAMERAS
 
     if suite not in SUITES:
         raise InputError(f"Expected --suite one of {sorted(SUITES)}, got {suite!r}")
     cfg = SUITES[suite]
     objects = cfg["objects"] or list(BUILTIN_OBJECTS)
+    if camera not in CAMERAS:
+        raise InputError(
+            f"Expected --camera one of {list(CAMERAS)}, got {camera!r}; use framed (the "
+            "default) or near"
+        )
     cases = [
-        Case(o, s, n)
+        Case(o, s, n, camera=camera)
         for o in objects
         for n in cfg["noise"]
         for s in (cfg.get("none_seeds", cfg["seeds"]) if n == "none" else cfg["seeds"])
@@ -217,7 +226,7 @@ def suite_cases(suite: str, data_root: str | os.PathLike[str] | None = None) -> 
             urdf = root / folder / "mobility.urdf"
             if urdf.is_file():
                 name = key.replace("/", "_").replace("#", "_")
-                cases += [Case(name, s, "kinect", str(urdf), joint) for s in cfg["seeds"]]
+                cases += [Case(name, s, "kinect", str(urdf), joint, camera) for s in cfg["seeds"]]
     return cases
 
 
@@ -241,6 +250,7 @@ def simulate_case(case: Case, suite: str, workdir: Path) -> Path:
         noise=case.noise,
         urdf=case.urdf,
         joint=case.joint,
+        camera=case.camera,
     )
 
 
@@ -277,6 +287,7 @@ def render_query_frame(case: Case, states: NDArray[np.float64], i: int, grasp: b
         urdf=case.urdf,
         joint=case.joint,
         grasp=grasp,
+        camera=case.camera,
     )
     return pts, robot, T
 
@@ -551,6 +562,7 @@ def run_suite(
     data_root: str | os.PathLike[str] | None = None,
     progress: ProgressFn | None = None,
     jobs: int = 1,
+    camera: str = "framed",
 ) -> dict[str, Any]:
     """Run an evaluation suite.
 
@@ -560,6 +572,9 @@ def run_suite(
         Cases evaluated at once, each in its own process (cases are independent: each simulates
         its own recording and builds its own model; recognition is scored afterwards over all
         of them). The results do not depend on it.
+    camera : {"framed", "near"}
+        The camera placement of every case's recording and new frames
+        (``artimodel.sim.place_camera``).
 
     Returns
     -------
@@ -572,7 +587,7 @@ def run_suite(
             f"Expected jobs (--jobs) to be a positive integer, the number of cases evaluated at "
             f"once, got {jobs!r}; pass e.g. --jobs 2 on a 2-core machine"
         )
-    cases = suite_cases(suite, data_root)
+    cases = suite_cases(suite, data_root, camera)
     results: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="artimodel-eval-") as tmp:
         wd = Path(workdir) if workdir else Path(tmp)

@@ -63,3 +63,13 @@ def test_aggregate_without_results_is_nan():
 def test_bad_jobs(jobs, tmp_path):
     with pytest.raises(InputError, match="positive integer"):
         run_suite("quick", workdir=tmp_path, jobs=jobs)
+
+
+def test_suite_cases_carry_the_camera_placement():
+    pytest.importorskip("pybullet")
+    from artimodel.evaluation import suite_cases
+
+    assert {c.camera for c in suite_cases("quick")} == {"framed"}
+    assert {c.camera for c in suite_cases("quick", camera="near")} == {"near"}
+    with pytest.raises(InputError, match="Expected --camera one of .*got 'close'"):
+        suite_cases("quick", camera="close")

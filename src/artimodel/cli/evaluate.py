@@ -11,6 +11,8 @@ NAME = "evaluate"
 
 
 def register(subparsers, parents) -> argparse.ArgumentParser:
+    from ..sim.recorder import CAMERAS
+
     p = subparsers.add_parser(
         NAME,
         parents=parents,
@@ -34,6 +36,14 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
         metavar="N",
         help="evaluate N cases at once, one process each (default 1); the results do not change",
     )
+    p.add_argument(
+        "--camera",
+        choices=CAMERAS,
+        default="framed",
+        help="camera placement of every recording and new frame (default framed: far enough "
+        "back that the swept volume is in view; near: then brought towards the object while "
+        "it stays in view, see `simulate --help`)",
+    )
     return p
 
 
@@ -47,6 +57,7 @@ def run(args) -> Output:
         workdir=args.workdir,
         data_root=args.data,
         jobs=args.jobs,
+        camera=args.camera,
         progress=StderrProgress(enabled=not args.quiet),
     )
     atomic_write_json(args.out, to_jsonable(res))

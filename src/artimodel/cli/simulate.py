@@ -19,7 +19,7 @@ NAME = "simulate"
 
 def register(subparsers, parents) -> argparse.ArgumentParser:
     from ..sim.objects import BUILTIN_OBJECTS
-    from ..sim.recorder import DEFAULT_DEMOS, DEFAULT_FRAMES, DEFAULT_REST_FRAMES
+    from ..sim.recorder import CAMERAS, DEFAULT_DEMOS, DEFAULT_FRAMES, DEFAULT_REST_FRAMES
 
     p = subparsers.add_parser(
         NAME,
@@ -60,6 +60,15 @@ def register(subparsers, parents) -> argparse.ArgumentParser:
         type=int,
         default=DEFAULT_DEMOS,
         help=f"number of demonstrations (default {DEFAULT_DEMOS})",
+    )
+    p.add_argument(
+        "--camera",
+        choices=CAMERAS,
+        default="framed",
+        help="camera placement (default framed: above and behind the robot, far enough back "
+        "that the object's swept volume is in view; near: then brought towards the object "
+        "along its line of sight while the volume stays in view at least 0.8 m deep and the "
+        "camera 0.3 m from the arm: a tap is seen from 1 m instead of 2 m)",
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
     p.add_argument(
@@ -159,6 +168,7 @@ def run(args) -> Output:
         frames=args.frames,
         demos=args.demos,
         rest_frames=args.rest_frames,
+        camera=args.camera,
         seed=args.seed,
         noise=args.noise,
         initial_state=_parse_state(args.initial_state),

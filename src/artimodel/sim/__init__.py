@@ -5,7 +5,8 @@ pybullet; the functions below do (``pip install 'artimodel[sim]'``).
 API (others call these)
 -----------------------
 ``simulate_recording(object_name, out, frames=30, demos=3, seed=0, noise="kinect"|"none",
-initial_state=None, urdf=None, joint=None, progress=None, demo_duration_s=7.0) -> Path``
+initial_state=None, urdf=None, joint=None, progress=None, demo_duration_s=7.0, rest_frames=1,
+camera="framed") -> Path``
     Writes a recording (artimodel.io.RecordingWriter): depth frames at 30 Hz during the opening of
     demo 0 (arm in view), robot joint positions and label masks per frame (0 background, 1 robot,
     10 object base, 11 + k link moved by joint k), demos at 1 kHz (t, grasp point, force ON the
@@ -20,7 +21,8 @@ initial_state=None, urdf=None, joint=None, progress=None, demo_duration_s=7.0) -
     phone_arm's demos are phased: joint 1 opens, then joint 2, then both close together; its
     frames (taken while demo 0 opens) therefore move joint 1 first, then joint 2.
 ``render_frame(object_name, states, seed=0, noise="kinect", robot_q=None, urdf=None, joint=None,
-grasp=True) -> (depth_m (480, 640), Intrinsics, T_cam2world (4, 4), mask (480, 640), robot_q (7,))``
+grasp=True, camera="framed") -> (depth_m (480, 640), Intrinsics, T_cam2world (4, 4),
+mask (480, 640), robot_q (7,))``
     One frame at given joint state(s), the arm holding the handle (``grasp=False``: parked out of
     view); same camera as the recording.
 ``execute(object_name, initial_state, controller, duration_s, stop=None, seed=0, urdf=None,

@@ -107,6 +107,20 @@ def make_world(
     return World(spec)
 
 
+def _in_view(cam: KinectCamera, world_corners: NDArray, min_depth_m: float) -> bool:
+    """Every corner in ``cam``'s view with a 3 % margin and at least ``min_depth_m`` deep."""
+    T = cam.T_cam2world
+    pc = (world_corners - T[:3, 3]) @ T[:3, :3]
+    if not np.all(pc[:, 2] > min_depth_m):
+        return False
+    u = cam.intrinsics.fx * pc[:, 0] / pc[:, 2] + cam.intrinsics.cx
+    v = cam.intrinsics.fy * pc[:, 1] / pc[:, 2] + cam.intrinsics.cy
+    W, H = cam.intrinsics.width, cam.intrinsics.height
+    return bool(
+        u.min() > 0.03 * W and u.max() < 0.97 * W and v.min() > 0.03 * H and v.max() < 0.97 * H
+    )
+
+
 def _frame_camera(world_corners: NDArray, target: NDArray, start: NDArray, back: NDArray):
     """Move the eye back (and up) from ``start`` along ``back`` until every corner is in view
     with a 3 % margin; the last candidate when none fits."""
@@ -114,20 +128,34 @@ def _frame_camera(world_corners: NDArray, target: NDArray, start: NDArray, back:
     for extra in np.arange(0.0, 3.0, 0.05):
         eye = start + back * (0.35 + extra) + np.array([0, 0, 0.2 * extra])
         cam = KinectCamera.looking_at(eye, target)
-        T = cam.T_cam2world
-        pc = (world_corners - T[:3, 3]) @ T[:3, :3]
-        u = cam.intrinsics.fx * pc[:, 0] / pc[:, 2] + cam.intrinsics.cx
-        v = cam.intrinsics.fy * pc[:, 1] / pc[:, 2] + cam.intrinsics.cy
-        W, H = cam.intrinsics.width, cam.intrinsics.height
-        if (
-            np.all(pc[:, 2] > 0.6)
-            and u.min() > 0.03 * W
-            and u.max() < 0.97 * W
-            and v.min() > 0.03 * H
-            and v.max() < 0.97 * H
-        ):
+        if _in_view(cam, world_corners, 0.6):
             return cam
     return cam
+
+
+def _approach(
+    cam: KinectCamera, world_corners: NDArray, target: NDArray, arm_points: NDArray
+) -> KinectCamera:
+    """Move ``cam``'s eye towards ``target`` along its line of sight, in ``APPROACH_STEP_M``
+    steps, while every corner stays in view (3 % margin) at least ``MIN_RANGE_M`` deep and the
+    eye stays ``ARM_CLEARANCE_M`` from every point of the arm (``arm_points``, shape (n, 3)): a
+    small object then fills the view instead of a fifth of it, and the Kinect's noise, which
+    grows with the square of the depth, and its pixels on the object, with the inverse square,
+    both gain. The input camera when no step is possible."""
+    eye = cam.T_cam2world[:3, 3]
+    ray = eye - target
+    dist = float(np.linalg.norm(ray))
+    ray = ray / dist
+    best = cam
+    for d in np.arange(dist - APPROACH_STEP_M, 0.0, -APPROACH_STEP_M):
+        e = target + d * ray
+        if len(arm_points) and np.linalg.norm(arm_points - e, axis=1).min() < ARM_CLEARANCE_M:
+            break
+        c = KinectCamera.looking_at(e, target)
+        if not _in_view(c, world_corners, MIN_RANGE_M):
+            break
+        best = c
+    return best
 
 
 # Camera candidates: azimuth of the "behind the robot" direction [deg] and eye height [m]. The
@@ -136,6 +164,15 @@ def _frame_camera(world_corners: NDArray, target: NDArray, start: NDArray, back:
 CAMERA_AZIMUTHS_DEG = (0.0, -25.0, 25.0, -50.0, 50.0)
 CAMERA_HEIGHTS_M = (1.8, 2.2)
 CAMERA_SCORE_FRACTIONS = (0.0, 0.5, 1.0)
+#: ``camera="near"`` (:func:`_approach`): the step [m], the swept volume's least depth [m] (the
+#: Kinect v1's near limit in its default mode is 0.8 m) and the eye's least distance [m] to the
+#: arm's link frames and the segments between them (its links are up to 0.1 m thick, the sensor
+#: 0.07 m).
+APPROACH_STEP_M = 0.05
+MIN_RANGE_M = 0.8
+ARM_CLEARANCE_M = 0.3
+#: The camera placements (:func:`place_camera`).
+CAMERAS = ("framed", "near")
 _SCORE_W, _SCORE_H = 320, 240
 
 
@@ -214,7 +251,7 @@ def clear_arm_pose(world: World, cam: KinectCamera) -> NDArray[np.float64]:
     return best_q
 
 
-def place_camera(world: World) -> KinectCamera:
+def place_camera(world: World, camera: str = "framed") -> KinectCamera:
     """The Kinect above and behind the robot, looking at the object, far enough back that the
     object's whole swept volume is in view (with a 3 % margin).
 
@@ -225,36 +262,62 @@ def place_camera(world: World) -> KinectCamera:
     the robot turns edge-on to a camera straight behind it and the arm then hides what is left;
     the chosen mount sees the panel through the whole opening. Deterministic (no noise, no
     seed); the object and arm states are restored.
+
+    ``camera="near"``: every mount is first brought towards the object along its line of sight
+    (:func:`_approach`) while the swept volume stays in view at least ``MIN_RANGE_M`` deep and the
+    eye ``ARM_CLEARANCE_M`` from the arm on the handle at those states; then scored. A small
+    object fills a fifth of the view from the framed mount (the tap: 2.0 m away, Kinect noise
+    6 mm and depth steps 11 mm there) and is seen from about 1 m instead (1.9 and 2.9 mm). Not
+    the default: in the standard evaluation it helped some vision-only joints and broke others
+    (docs/simulator.md).
     """
+    if camera not in CAMERAS:
+        raise SimulationError(
+            f"Expected camera one of {list(CAMERAS)}, got {camera!r}; use --camera framed "
+            "(the default) or near"
+        )
+    near = camera == "near"
     corners = world.swept_points()
     lo, hi = corners.min(axis=0), corners.max(axis=0)
     target = 0.5 * (lo + hi)
     dxy = target[:2] / max(float(np.linalg.norm(target[:2])), 1e-9)
     base_az = math.atan2(-dxy[1], -dxy[0])
-    cams = []
-    for h in CAMERA_HEIGHTS_M:
-        for az in CAMERA_AZIMUTHS_DEG:
-            a = base_az + math.radians(az)
-            back = np.array([math.cos(a), math.sin(a), 0.0])
-            cams.append(_frame_camera(corners, target, np.array([0.0, 0.0, h]), back))
     n = world.n_joints
-    if n == 0 or len(cams) == 1:
-        return cams[0]
     saved_obj = world.object_state()[0]
     saved_arm = world.arm_state()[0]
     s_lo, s_hi = world.state_limits()
     # the recorded frames span the first demonstration's opening: up to demo_fraction of the range
     s_hi = s_lo + np.array([jp.demo_fraction for jp in world.spec.joints]) * (s_hi - s_lo)
-    scores = np.full(len(cams), np.inf)
     try:
-        q_arm = None
-        for f in CAMERA_SCORE_FRACTIONS:
+        # the arm on the handle at a few states (None: unreachable, scored without the arm)
+        poses, q_arm = [], None
+        for f in CAMERA_SCORE_FRACTIONS if n else ():
             world.set_object_state(s_lo + f * (s_hi - s_lo))
             try:
                 q_arm = world.ik_to_handle(0.0, q_arm)
-                world.set_arm(q_arm)
             except Exception:  # noqa: BLE001 - an unreachable state scores without the arm
-                pass
+                poses.append(None)
+                continue
+            world.set_arm(q_arm)
+            poses.append(q_arm)
+        arm_points = np.concatenate(
+            [_arm_points(world, q) for q in poses if q is not None and near] or [np.zeros((0, 3))]
+        )
+        cams = []
+        for h in CAMERA_HEIGHTS_M:
+            for az in CAMERA_AZIMUTHS_DEG:
+                a = base_az + math.radians(az)
+                back = np.array([math.cos(a), math.sin(a), 0.0])
+                cam = _frame_camera(corners, target, np.array([0.0, 0.0, h]), back)
+                cams.append(_approach(cam, corners, target, arm_points) if near else cam)
+        if n == 0 or len(cams) == 1:
+            return cams[0]
+        scores = np.full(len(cams), np.inf)
+        q_arm = saved_arm
+        for f, q in zip(CAMERA_SCORE_FRACTIONS, poses, strict=True):
+            world.set_object_state(s_lo + f * (s_hi - s_lo))
+            q_arm = q_arm if q is None else q  # unreachable: the last pose reached
+            world.set_arm(q_arm)
             for c, cam in enumerate(cams):
                 scores[c] = min(scores[c], float(_visible_link_pixels(world, cam, n).min()))
     finally:
@@ -265,6 +328,21 @@ def place_camera(world: World) -> KinectCamera:
     if scores[best] <= 1.1 * scores[0]:
         best = 0
     return cams[best]
+
+
+def _arm_points(world: World, q: NDArray) -> NDArray[np.float64]:
+    """Points along the arm at joint positions ``q`` (its base, link frames and the segments
+    between them every 2 cm), shape (n, 3). The arm is left at ``q``."""
+    pb = world.pb
+    world.set_arm(q)
+    knots = [np.asarray(pb.getBasePositionAndOrientation(world.robot)[0], dtype=float)]
+    for j in range(pb.getNumJoints(world.robot)):
+        knots.append(np.asarray(pb.getLinkState(world.robot, j)[4], dtype=float))
+    pts = [knots[0]]
+    for a, b in zip(knots[:-1], knots[1:], strict=True):
+        k = max(int(np.ceil(np.linalg.norm(b - a) / 0.02)), 1)
+        pts.extend(a + (b - a) * t for t in np.linspace(0.0, 1.0, k + 1)[1:])
+    return np.array(pts)
 
 
 def label_mask(world: World, seg: NDArray) -> NDArray[np.uint16]:
@@ -368,6 +446,7 @@ def simulate_recording(
     progress: Callable[[str, float], None] | None = None,
     demo_duration_s: float = DEFAULT_DEMO_S,
     rest_frames: int = DEFAULT_REST_FRAMES,
+    camera: str = "framed",
 ) -> Path:
     """Simulate kinesthetic teaching of an object and write a recording directory.
 
@@ -402,6 +481,8 @@ def simulate_recording(
         ``frames`` is 0). The recording has ``frames + rest_frames`` depth frames; the rest
         frames' noise has its own random stream, so the other frames, the demonstrations and the
         ground truth are the same bytes as with ``rest_frames=0``.
+    camera : {"framed", "near"}
+        The camera placement (:func:`place_camera`; stored in the recording's meta).
 
     Returns
     -------
@@ -432,18 +513,30 @@ def simulate_recording(
             progress,
             float(demo_duration_s),
             rest_frames,
+            camera,
         )
     finally:
         world.close()
 
 
 def _simulate(
-    world, out, frames, demos, seed, noise, initial_state, rng, progress, demo_s, n_rest=0
+    world,
+    out,
+    frames,
+    demos,
+    seed,
+    noise,
+    initial_state,
+    rng,
+    progress,
+    demo_s,
+    n_rest=0,
+    camera="framed",
 ) -> Path:
     spec = world.spec
     start = _initial_states(world, initial_state)
     lo, hi = world.state_limits()
-    cam = place_camera(world)
+    cam = place_camera(world, camera)
     intr = cam.intrinsics
     fractions = [jp.demo_fraction for jp in spec.joints]
     plans = []
@@ -568,13 +661,14 @@ def render_frame(
     urdf: str | os.PathLike[str] | None = None,
     joint: str | None = None,
     grasp: bool = True,
+    camera: str = "framed",
 ) -> tuple[NDArray, Intrinsics, NDArray, NDArray, NDArray]:
     """Render one depth frame of an object at given joint state(s).
 
     The robot holds the handle (IK) unless ``robot_q`` is given (or ``grasp=False``: arm parked
     out of the camera's view of the object, :func:`clear_arm_pose`, as the robot waits before it
     reaches for the handle). The camera is placed as in :func:`simulate_recording` for the same
-    object.
+    object and ``camera`` (:func:`place_camera`).
 
     Returns
     -------
@@ -588,7 +682,7 @@ def render_frame(
     rng = np.random.default_rng(int(seed))
     world = make_world(object_name, urdf, joint)
     try:
-        cam = place_camera(world)
+        cam = place_camera(world, camera)
         s = np.atleast_1d(np.asarray(states, dtype=float)).reshape(-1)
         lo, hi = world.state_limits()
         if s.size != world.n_joints or np.any(s < lo - 1e-9) or np.any(s > hi + 1e-9):
