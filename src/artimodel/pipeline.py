@@ -448,13 +448,17 @@ def _refine_trace_joints(
     Faucet_148: the hand hides the lever), those they kept 0.01 to 0.39 deg off with the trials
     within 0.5 deg of each other. A chain is refined once. The clouds overrule the traces where
     they do not confirm them: when the trials of a single joint disagree or the chain
-    refinement re-decides a joint type, one moving part is sought on the clouds alone; when none
-    is consistent, a single joint is dropped (no vision-only joint) and a chain kept as the
-    traces gave it. A refined chain's joints that do not move (:func:`_still_joints`) are
-    dropped. When the chain refinement finds no chain it refines one joint itself
-    (``rinfo.chain_failed``). Measured once: Microwave_7236 seed 2, whose two-node skeleton gave
-    two joints 60 deg off, 0.2-0.4 deg as one joint; the noise-free cabinet door, whose chain
-    refinement kept a child sweeping 0.7 deg about an axis 1.2 km away.
+    refinement re-decides a joint type or finds no chain (``rinfo.chain_failed``: one rigidly
+    moving part), one moving part is sought on the clouds alone; when none is consistent, a
+    single joint is dropped (no vision-only joint), and so is a chain the clouds do not show
+    (the vision-only joint count is then 1), while a chain they show with other types is kept
+    as the traces gave it. A refined chain's joints that do not move (:func:`_still_joints`) are
+    dropped. Measured once: Microwave_7236 seed 2, whose two-node skeleton gave two joints 60 deg
+    off, 0.2-0.4 deg as one joint; the noise-free cabinet door, whose chain refinement kept a
+    child sweeping 0.7 deg about an axis 1.2 km away. The chain refinement's own fallback, one
+    joint refined once when it finds no chain, is not used: unchecked by agreeing trials it gave
+    the CabinetTall_46236 door, seen by the near camera (``simulate --camera near``), seed 0 a
+    slide 85 deg off (now refused: the trials find no moving part).
 
     ``recording`` and ``rest`` are passed on to :func:`_joint_from_clouds`.
     """
@@ -482,6 +486,15 @@ def _refine_trace_joints(
             "the chain refinement re-decided a type of the node traces' "
             f"{[j.type.value for j in rep.trace_joints]} joints"
         )
+    elif n_trace > 1 and rinfo.refined and rinfo.chain_failed:
+        # the clouds show one rigidly moving part where the node traces put a chain (a skeleton
+        # line that flips across the object as a door opens): its joint is sought as a single
+        # trace joint's is, on random subsamples that must agree (the chain's fallback refines
+        # it once)
+        unconfirmed = (
+            f"node traces suggest {n_trace} moving links, but the object clouds show no chain "
+            f"({rinfo.chain_failed})"
+        )
     elif rinfo.refined and len(refined) > 1 and (still := _still_joints(refined)):
         names = [refined[i].name or str(i) for i in still]
         refined, refined_states = _without_joints(refined, refined_states, still)
@@ -495,22 +508,21 @@ def _refine_trace_joints(
             rep, seen, eye, params, why=unconfirmed, recording=recording, rest=rest
         )
         if not found:
-            if n_trace == 1:
+            if n_trace == 1 or rinfo.chain_failed:
                 rep.trace_joints = []
                 rep.trace_analysis.joints = []
-                rep.notes.append("no vision-only joint: the node traces' joint is dropped")
+                rep.notes.append(
+                    "no vision-only joint: the node traces' "
+                    + ("joint is" if n_trace == 1 else "joints are")
+                    + " dropped"
+                )
+            if rinfo.chain_failed:
+                rep.vision_joint_count = 1  # one moving part, its joint not confirmed
             return True  # else the coarse chain stays (the note says why)
         refined, refined_states = found, found_states
     elif not rinfo.refined:
         rep.notes.append(f"trace joints not refined on the object clouds: {rinfo.reason}")
         return False
-    elif rinfo.chain_failed:
-        # the clouds show one rigidly moving part where the node traces put a chain (a skeleton
-        # line that flips across the object as a door opens)
-        rep.notes.append(
-            f"node traces suggest {n_trace} moving links, but the object clouds show one "
-            f"({rinfo.chain_failed}): vision-only joint count {len(refined)}"
-        )
     if len(refined) != n_trace:
         rep.vision_joint_count = len(refined)
     rep.trace_joints = refined
