@@ -579,8 +579,8 @@ def run_suite(
     Returns
     -------
     dict
-        {"suite", "overall": {...}, "per_object": {name: {...}}, "stage_seconds": {...},
-        "cases": [per-case metrics], "table": str}
+        {"suite", "camera", "overall": {...}, "per_object": {name: {...}}, "stage_seconds":
+        {...}, "cases": [per-case metrics], "table": str}
     """
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise InputError(
@@ -627,6 +627,7 @@ def run_suite(
         clean.append(c)
     return {
         "suite": suite,
+        "camera": camera,
         "overall": overall,
         "per_object": per_object,
         "stage_seconds": _stage_times(results),

@@ -139,9 +139,9 @@ def _approach(
     """Move ``cam``'s eye towards ``target`` along its line of sight, in ``APPROACH_STEP_M``
     steps, while every corner stays in view (3 % margin) at least ``MIN_RANGE_M`` deep and the
     eye stays ``ARM_CLEARANCE_M`` from every point of the arm (``arm_points``, shape (n, 3)): a
-    small object then fills the view instead of a fifth of it, and the Kinect's noise, which
-    grows with the square of the depth, and its pixels on the object, with the inverse square,
-    both gain. The input camera when no step is possible."""
+    small object then fills more of the view, and both the Kinect's noise (it grows with the
+    square of the depth) and the object's pixels (they fall with it) gain. The input camera
+    when no step is possible."""
     eye = cam.T_cam2world[:3, 3]
     ray = eye - target
     dist = float(np.linalg.norm(ray))
@@ -266,8 +266,9 @@ def place_camera(world: World, camera: str = "framed") -> KinectCamera:
     ``camera="near"``: every mount is first brought towards the object along its line of sight
     (:func:`_approach`) while the swept volume stays in view at least ``MIN_RANGE_M`` deep and the
     eye ``ARM_CLEARANCE_M`` from the arm on the handle at those states; then scored. A small
-    object fills a fifth of the view from the framed mount (the tap: 2.0 m away, Kinect noise
-    6 mm and depth steps 11 mm there) and is seen from about 1 m instead (1.9 and 2.9 mm). Not
+    object spans a seventh of the image's width from the framed mount (the tap: 2.0 m away,
+    Kinect noise 6 mm and depth steps 11 mm there) and is seen from 1 m instead (1.9 and
+    2.9 mm). Not
     the default: in the standard evaluation it helped some vision-only joints and broke others
     (docs/simulator.md).
     """
